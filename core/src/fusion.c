@@ -15,6 +15,11 @@ typedef struct lc_fusion_gains {
     double rest;                /* rest detector low-pass */
     double bias;                /* bias at rest */
     double magnetic_reference;  /* reference norm and dip learning */
+    double bias_motion;         /* bias in motion, from the inclination correction */
+    double bias_heading;        /* bias in motion, from the heading correction */
+    double bias_motion_accelerometer_m_s2; /* largest ||f| - |f_I|| that feeds the bias */
+    double accelerometer_settled; /* samples before the inclination correction feeds the bias */
+    double magnetometer_settled;  /* accepted samples before the heading correction does */
 } lc_fusion_gains;
 
 static double lc_fusion_gain(double dt_s, double tau_s)
@@ -30,6 +35,11 @@ static lc_fusion_gains lc_fusion_make_gains(const lc_fusion_params *p, double dt
     g.rest = lc_fusion_gain(dt_s, p->rest_filter_tau_s);
     g.bias = lc_fusion_gain(dt_s, p->tau_bias_s);
     g.magnetic_reference = lc_fusion_gain(dt_s, p->tau_magnetic_reference_s);
+    g.bias_motion = lc_fusion_gain(dt_s, p->tau_bias_motion_s);
+    g.bias_heading = lc_fusion_gain(dt_s, p->tau_bias_heading_s);
+    g.bias_motion_accelerometer_m_s2 = p->bias_motion_accelerometer_m_s2;
+    g.accelerometer_settled = p->tau_accelerometer_s / dt_s;
+    g.magnetometer_settled = p->tau_magnetometer_s / dt_s;
     return g;
 }
 
@@ -72,6 +82,12 @@ lc_fusion_params lc_fusion_default_params(void)
     p.magnetic_dip_tolerance_rad = 10.0 * LC_FUSION_PI / 180.0;
     p.tau_magnetic_reference_s = 20.0;
     p.new_field_time_s = 20.0;
+    p.tau_bias_motion_s = 200.0;
+    p.tau_bias_heading_s = 300.0;
+    p.bias_motion_accelerometer_m_s2 = 5.0;
+    p.heading_tolerance_rad = 10.0 * LC_FUSION_PI / 180.0;
+    p.heading_drift_rad_s = 0.2 * LC_FUSION_PI / 180.0;
+    p.heading_new_field_time_s = 90.0;
     return p;
 }
 
@@ -81,7 +97,10 @@ lc_status lc_fusion_check_params(const lc_fusion_params *p)
     const double values[] = {p->tau_accelerometer_s,     p->tau_magnetometer_s,      p->rest_gyroscope_rad_s,
                              p->rest_accelerometer_m_s2, p->rest_filter_tau_s,       p->rest_time_s,
                              p->tau_bias_s,              p->bias_max_rad_s,          p->magnetic_norm_tolerance,
-                             p->magnetic_dip_tolerance_rad, p->tau_magnetic_reference_s, p->new_field_time_s};
+                             p->magnetic_dip_tolerance_rad, p->tau_magnetic_reference_s, p->new_field_time_s,
+                             p->tau_bias_motion_s,       p->heading_tolerance_rad,   p->heading_drift_rad_s,
+                             p->heading_new_field_time_s, p->tau_bias_heading_s,
+                             p->bias_motion_accelerometer_m_s2};
     for (size_t i = 0; i < sizeof values / sizeof values[0]; i++)
         if (!isfinite(values[i]) || !(values[i] > 0.0)) return LC_ERR_CONFIG;
     return LC_OK;
@@ -131,6 +150,12 @@ static void lc_fusion_rest(const lc_fusion_params *p, const lc_fusion_gains *g, 
     s->rest_duration_s = steady ? s->rest_duration_s + dt_s : 0.0;
     s->at_rest = s->rest_duration_s >= p->rest_time_s;
     if (!s->at_rest) return;
+    /* A bias learned at rest (rest_time_s + 3 tau_bias_s of rest) is as good
+     * as the motion estimators' settled ones: they continue at their slow gains. */
+    if (s->rest_duration_s >= p->rest_time_s + 3.0 * p->tau_bias_s) {
+        s->bias_motion_time_s = 2.0 * p->tau_bias_motion_s;
+        s->bias_heading_time_s = 2.0 * p->tau_bias_heading_s;
+    }
     for (int i = 0; i < 3; i++) {
         double b = s->bias_rad_s[i] + g->bias * (s->rest_gyroscope_lowpass[i] - s->bias_rad_s[i]);
         if (b > p->bias_max_rad_s) b = p->bias_max_rad_s;
@@ -141,7 +166,8 @@ static void lc_fusion_rest(const lc_fusion_params *p, const lc_fusion_gains *g, 
 
 /* Low-pass filter of the specific force in I and the inclination correction
  * that takes it to up, (0, 0, -1) in NED. */
-static void lc_fusion_incline(const lc_fusion_gains *g, lc_fusion_state *s, const double f[3])
+static void lc_fusion_incline(const lc_fusion_gains *g, lc_fusion_state *s, const double f[3], const double rows[9],
+                              double correction[3])
 {
     lc_vec3 body = {f[0], f[1], f[2]};
     lc_vec3 inertial = lc_quat_rotate(s->strapdown, body);
@@ -154,10 +180,19 @@ static void lc_fusion_incline(const lc_fusion_gains *g, lc_fusion_state *s, cons
         s->accelerometer_inertial_stage[i] += k * (in[i] - s->accelerometer_inertial_stage[i]);
         s->accelerometer_inertial[i] += k * (s->accelerometer_inertial_stage[i] - s->accelerometer_inertial[i]);
     }
+    /* The levelled x and y axes in sensor coordinates through the same two
+     * stages: the inclination correction is the drift rate low-pass filtered
+     * so, and with a constant bias error that is this filtered matrix times
+     * the bias error (the regressor of the bias estimate). */
+    for (int i = 0; i < 6; i++) {
+        s->tilt_regressor_stage[i] += k * (rows[i] - s->tilt_regressor_stage[i]);
+        s->tilt_regressor[i] += k * (s->tilt_regressor_stage[i] - s->tilt_regressor[i]);
+    }
 
     lc_vec3 filtered = {s->accelerometer_inertial[0], s->accelerometer_inertial[1], s->accelerometer_inertial[2]};
     lc_vec3 v = lc_quat_rotate(s->inclination, filtered);
     double n = sqrt(v.x * v.x + v.y * v.y + v.z * v.z);
+    correction[0] = correction[1] = correction[2] = 0.0;
     if (!(n > 0.0)) return;
     v.x /= n;
     v.y /= n;
@@ -168,12 +203,64 @@ static void lc_fusion_incline(const lc_fusion_gains *g, lc_fusion_state *s, cons
         lc_quat half_turn = {0.0, 1.0, 0.0, 0.0};
         r = half_turn;
     }
-    s->inclination = lc_quat_normalize(lc_quat_multiply(lc_quat_normalize(r), s->inclination));
+    r = lc_quat_normalize(r);
+    s->inclination = lc_quat_normalize(lc_quat_multiply(r, s->inclination));
+    /* Rotation vector of the correction (small angle: 2 (x, y) / w), only
+     * once the filter has settled (it fills from the first sample). */
+    double fn = sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
+    if ((double)s->accelerometer_samples >= g->accelerometer_settled && r.w > 0.5 &&
+        fabs(fn - n) <= g->bias_motion_accelerometer_m_s2) {
+        correction[0] = 2.0 * r.x / r.w;
+        correction[1] = 2.0 * r.y / r.w;
+    }
 }
 
-/* Reference field learning, disturbance rejection and heading correction. */
-static void lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains *g, lc_fusion_state *s,
-                              const double m[3], double dt_s, uint8_t *flags)
+/* Heading check of a sample that passed norm and dip: 1 to use it. error is
+ * the innovation target - heading correction, rad. A heading that departs
+ * from the gyroscope-propagated one by more than heading_tolerance_rad plus
+ * the drift allowance is rejected. The allowance grows by
+ * heading_drift_rad_s while the heading runs on the gyroscope alone and
+ * shrinks as the heading correction absorbs the error (factor 1 - gain of
+ * tau_magnetometer_s per accepted sample). A rejected innovation that stays
+ * self-consistent for heading_new_field_time_s is accepted. */
+static int lc_fusion_heading_check(const lc_fusion_params *p, const lc_fusion_gains *g, lc_fusion_state *s,
+                                   double error, double dt_s)
+{
+    double allowed = p->heading_tolerance_rad + s->heading_allowance_rad;
+    if ((double)s->magnetometer_samples < g->magnetometer_settled || fabs(error) <= allowed) {
+        s->heading_disturbance = 0;
+        s->heading_reject_duration_s = 0.0;
+        s->heading_candidate_duration_s = 0.0;
+        s->heading_allowance_rad *= 1.0 - g->magnetometer;
+        return 1;
+    }
+    s->heading_disturbance = 1;
+    s->heading_reject_duration_s += dt_s;
+    s->heading_allowance_rad += p->heading_drift_rad_s * dt_s;
+    double away = lc_fusion_wrap(error - s->heading_candidate_rad);
+    if (s->heading_candidate_duration_s > 0.0 && fabs(away) <= p->heading_tolerance_rad) {
+        s->heading_candidate_rad = lc_fusion_wrap(s->heading_candidate_rad + g->magnetometer * away);
+        s->heading_candidate_duration_s += dt_s;
+    } else {
+        s->heading_candidate_rad = error;
+        s->heading_candidate_duration_s = dt_s;
+    }
+    if (s->heading_candidate_duration_s < p->heading_new_field_time_s) return 0;
+    /* A steady new heading: taken at once (the correction restarts as a
+     * running mean), as a new norm and dip reference is. */
+    s->heading_disturbance = 0;
+    s->heading_reject_duration_s = 0.0;
+    s->heading_candidate_duration_s = 0.0;
+    s->heading_allowance_rad = 0.0;
+    s->magnetometer_samples = 0;
+    return 1;
+}
+
+/* Reference field learning, disturbance rejection and heading correction.
+ * Returns the change of the heading correction that feeds the bias estimate,
+ * rad (0 unless the sample was used by a settled filter). */
+static double lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains *g, lc_fusion_state *s,
+                                const double m[3], const double rows[9], double dt_s, uint8_t *flags)
 {
     lc_vec3 body = {m[0], m[1], m[2]};
     lc_vec3 levelled = lc_quat_rotate(lc_quat_multiply(s->inclination, s->strapdown), body);
@@ -182,7 +269,7 @@ static void lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains *
     if (!(horizontal > 0.0)) {
         s->magnetic_disturbance = 1;
         *flags |= LC_FUSION_FLAG_MAGNETIC_DISTURBANCE;
-        return;
+        return 0.0;
     }
     double dip = atan2(levelled.z, horizontal);
     double target = -atan2(levelled.y, levelled.x);
@@ -196,7 +283,7 @@ static void lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains *
         s->magnetic_disturbance = 0;
         s->candidate_duration_s = 0.0;
         *flags |= LC_FUSION_FLAG_MAGNETOMETER_USED;
-        return;
+        return 0.0;
     }
 
     int accepted = fabs(norm - s->magnetic_norm_uT) <= p->magnetic_norm_tolerance * s->magnetic_norm_uT &&
@@ -204,18 +291,29 @@ static void lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains *
     if (accepted) {
         s->magnetic_disturbance = 0;
         s->candidate_duration_s = 0.0;
+        double error = lc_fusion_wrap(target - s->heading_correction_rad);
+        if (!lc_fusion_heading_check(p, g, s, error, dt_s)) {
+            *flags |= LC_FUSION_FLAG_HEADING_DISTURBANCE;
+            return 0.0;
+        }
+        int settled = (double)s->magnetometer_samples >= g->magnetometer_settled;
         s->magnetometer_samples++;
         double k = lc_fusion_start_gain(g->magnetometer, s->magnetometer_samples);
-        double error = lc_fusion_wrap(target - s->heading_correction_rad);
-        s->heading_correction_rad = lc_fusion_wrap(s->heading_correction_rad + k * error);
+        double step = k * error;
+        s->heading_correction_rad = lc_fusion_wrap(s->heading_correction_rad + step);
+        /* The vertical in sensor coordinates through the heading's own
+         * low-pass: the regressor of the bias estimate from the heading. */
+        for (int i = 0; i < 3; i++) s->turn_regressor[i] += k * (rows[6 + i] - s->turn_regressor[i]);
         double kr = lc_fusion_start_gain(g->magnetic_reference, s->magnetometer_samples);
         s->magnetic_norm_uT += kr * (norm - s->magnetic_norm_uT);
         s->magnetic_dip_rad += kr * (dip - s->magnetic_dip_rad);
         *flags |= LC_FUSION_FLAG_MAGNETOMETER_USED;
-        return;
+        return settled ? step : 0.0;
     }
 
     s->magnetic_disturbance = 1;
+    s->heading_reject_duration_s += dt_s;
+    s->heading_allowance_rad += p->heading_drift_rad_s * dt_s;
     *flags |= LC_FUSION_FLAG_MAGNETIC_DISTURBANCE;
     int consistent = s->candidate_duration_s > 0.0 &&
                      fabs(norm - s->candidate_norm_uT) <= p->magnetic_norm_tolerance * s->candidate_norm_uT &&
@@ -224,7 +322,7 @@ static void lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains *
         s->candidate_norm_uT = norm;
         s->candidate_dip_rad = dip;
         s->candidate_duration_s = dt_s;
-        return;
+        return 0.0;
     }
     s->candidate_norm_uT += g->magnetic_reference * (norm - s->candidate_norm_uT);
     s->candidate_dip_rad += g->magnetic_reference * (dip - s->candidate_dip_rad);
@@ -236,6 +334,52 @@ static void lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains *
         s->magnetic_dip_rad = s->candidate_dip_rad;
         s->magnetometer_samples = 0;
         s->candidate_duration_s = 0.0;
+        s->heading_reject_duration_s = 0.0;
+        s->heading_candidate_duration_s = 0.0;
+        s->heading_allowance_rad = 0.0;
+        s->heading_disturbance = 0;
+    }
+    return 0.0;
+}
+
+/* Bias in motion: the corrections (levelled frame, rad) taken back to the
+ * sensor frame through the regressors (the sensor -> levelled rows filtered
+ * as each correction is) and divided by dt are the rate the gyroscope
+ * missed; the bias follows minus that, the inclination part with
+ * tau_bias_motion_s and the heading part with tau_bias_heading_s, each axis
+ * of the missed rates clipped to bias_max and the bias clipped to bias_max. */
+static void lc_fusion_bias_in_motion(const lc_fusion_params *p, const lc_fusion_gains *g, lc_fusion_state *s,
+                                     const double correction[3], double dt_s)
+{
+    /* Each part's gain starts fast and slows down as motion is seen: its
+     * time constant is twice the lag of its correction loop (tau_acc for the
+     * inclination, tau_mag for the heading) plus half the time that part has
+     * fed the bias, until it reaches tau_bias_motion_s / tau_bias_heading_s. */
+    double k_tilt = 0.0, k_turn = 0.0;
+    if (correction[0] != 0.0 || correction[1] != 0.0) {
+        double tau = 2.0 * p->tau_accelerometer_s + 0.5 * s->bias_motion_time_s;
+        s->bias_motion_time_s += dt_s;
+        k_tilt = tau < p->tau_bias_motion_s ? dt_s / tau : g->bias_motion;
+    }
+    if (correction[2] != 0.0) {
+        double tau = 2.0 * p->tau_magnetometer_s + 0.5 * s->bias_heading_time_s;
+        s->bias_heading_time_s += dt_s;
+        k_turn = tau < p->tau_bias_heading_s ? dt_s / tau : g->bias_heading;
+    }
+    if (k_tilt == 0.0 && k_turn == 0.0) return;
+    for (int i = 0; i < 3; i++) {
+        /* The rate missed, in sensor coordinates: the corrections through the
+         * transposed (filtered) sensor -> levelled rows. */
+        double r1 = (s->tilt_regressor[i] * correction[0] + s->tilt_regressor[3 + i] * correction[1]) / dt_s;
+        double r2 = s->turn_regressor[i] * correction[2] / dt_s;
+        if (r1 > p->bias_max_rad_s) r1 = p->bias_max_rad_s;
+        if (r1 < -p->bias_max_rad_s) r1 = -p->bias_max_rad_s;
+        if (r2 > p->bias_max_rad_s) r2 = p->bias_max_rad_s;
+        if (r2 < -p->bias_max_rad_s) r2 = -p->bias_max_rad_s;
+        double value = s->bias_rad_s[i] - k_tilt * r1 - k_turn * r2;
+        if (value > p->bias_max_rad_s) value = p->bias_max_rad_s;
+        if (value < -p->bias_max_rad_s) value = -p->bias_max_rad_s;
+        s->bias_rad_s[i] = value;
     }
 }
 
@@ -251,8 +395,18 @@ static uint8_t lc_fusion_step(const lc_fusion_params *p, const lc_fusion_gains *
                     (w[2] - s->bias_rad_s[2]) * dt_s};
     s->strapdown = lc_quat_normalize(lc_quat_multiply(s->strapdown, lc_quat_from_rotation_vector(rate)));
 
-    lc_fusion_incline(g, s, f);
-    if (m) lc_fusion_heading(p, g, s, m, dt_s, &flags);
+    /* Rows of the sensor -> levelled rotation matrix: the levelled x, y and
+     * z axes in sensor coordinates. */
+    lc_quat q = lc_quat_multiply(s->inclination, s->strapdown);
+    const double rows[9] = {1.0 - 2.0 * (q.y * q.y + q.z * q.z), 2.0 * (q.x * q.y - q.w * q.z),
+                            2.0 * (q.x * q.z + q.w * q.y),       2.0 * (q.x * q.y + q.w * q.z),
+                            1.0 - 2.0 * (q.x * q.x + q.z * q.z), 2.0 * (q.y * q.z - q.w * q.x),
+                            2.0 * (q.x * q.z - q.w * q.y),       2.0 * (q.y * q.z + q.w * q.x),
+                            1.0 - 2.0 * (q.x * q.x + q.y * q.y)};
+    double correction[3];
+    lc_fusion_incline(g, s, f, rows, correction);
+    if (m) correction[2] = lc_fusion_heading(p, g, s, m, rows, dt_s, &flags);
+    if (!s->at_rest) lc_fusion_bias_in_motion(p, g, s, correction, dt_s);
     s->samples++;
     return flags;
 }
@@ -316,6 +470,101 @@ lc_status lc_fusion_batch(const lc_fusion_params *params, lc_fusion_state *state
     return LC_OK;
 }
 
+/* The state of a filter running the other way in time at the same sample:
+ * the gyroscope's rates, and so its bias and low-pass rate, change sign. */
+static void lc_fusion_reverse(lc_fusion_state *s)
+{
+    for (int i = 0; i < 3; i++) {
+        s->bias_rad_s[i] = -s->bias_rad_s[i];
+        s->rest_gyroscope_lowpass[i] = -s->rest_gyroscope_lowpass[i];
+    }
+}
+
+lc_status lc_fusion_offline(const lc_fusion_params *params, size_t count, const double *gyroscope_rad_s,
+                            const double *accelerometer_m_s2, const double *magnetometer_uT, double dt_s,
+                            double *orientation_wxyz, uint8_t *flags_out, double *bias_out, size_t *processed_out)
+{
+    if (processed_out) *processed_out = 0;
+    if (!params || (count > 0 && (!gyroscope_rad_s || !accelerometer_m_s2 || !orientation_wxyz)))
+        return LC_ERR_ARGUMENT;
+    if (lc_fusion_check_params(params) != LC_OK) return LC_ERR_CONFIG;
+    if (!isfinite(dt_s) || !(dt_s > 0.0)) return LC_ERR_ARGUMENT;
+    if (count == 0) return LC_OK;
+    lc_fusion_gains gains = lc_fusion_make_gains(params, dt_s);
+    lc_fusion_state s;
+    if (lc_fusion_init(&s) != LC_OK) return LC_ERR_ARGUMENT;
+
+    /* Pass 1: forward, learning; every sample is checked here. */
+    for (size_t k = 0; k < count; k++) {
+        const double *w = gyroscope_rad_s + 3 * k;
+        const double *f = accelerometer_m_s2 + 3 * k;
+        const double *m = magnetometer_uT ? magnetometer_uT + 3 * k : NULL;
+        if (lc_fusion_check_sample(w, f, m) != LC_OK) {
+            if (processed_out) *processed_out = k;
+            return LC_ERR_ARGUMENT;
+        }
+        (void)lc_fusion_step(params, &gains, &s, w, f, m, dt_s);
+    }
+
+    /* Pass 2: backward. Sample k follows sample k + 1 by the rotation
+     * -omega_(k+1) dt; the last sample repeats its own rate (its state is
+     * already that sample's). */
+    lc_fusion_reverse(&s);
+    for (size_t j = 0; j < count; j++) {
+        size_t k = count - 1 - j;
+        size_t r = k + 1 < count ? k + 1 : k;
+        const double w[3] = {-gyroscope_rad_s[3 * r], -gyroscope_rad_s[3 * r + 1], -gyroscope_rad_s[3 * r + 2]};
+        const double *m = magnetometer_uT ? magnetometer_uT + 3 * k : NULL;
+        if (j == 0) {
+            /* Pass 1's state already holds sample count - 1. */
+            lc_quat q = lc_fusion_compose(&s);
+            orientation_wxyz[4 * k] = q.w;
+            orientation_wxyz[4 * k + 1] = q.x;
+            orientation_wxyz[4 * k + 2] = q.y;
+            orientation_wxyz[4 * k + 3] = q.z;
+            if (flags_out) flags_out[k] = 0;
+            if (bias_out)
+                for (int i = 0; i < 3; i++) bias_out[3 * k + (size_t)i] = -s.bias_rad_s[i];
+            continue;
+        }
+        uint8_t flags = lc_fusion_step(params, &gains, &s, w, accelerometer_m_s2 + 3 * k, m, dt_s);
+        lc_quat q = lc_fusion_compose(&s);
+        orientation_wxyz[4 * k] = q.w;
+        orientation_wxyz[4 * k + 1] = q.x;
+        orientation_wxyz[4 * k + 2] = q.y;
+        orientation_wxyz[4 * k + 3] = q.z;
+        if (flags_out) flags_out[k] = flags;
+        if (bias_out)
+            for (int i = 0; i < 3; i++) bias_out[3 * k + (size_t)i] = -s.bias_rad_s[i];
+    }
+
+    /* Pass 3: forward from pass 2's state at sample 0, blended with pass 2.
+     * Sample 0 is pass 2's state itself. */
+    lc_fusion_reverse(&s);
+    for (size_t k = 0; k < count; k++) {
+        uint8_t flags = 0;
+        if (k > 0) {
+            const double *m = magnetometer_uT ? magnetometer_uT + 3 * k : NULL;
+            flags = lc_fusion_step(params, &gains, &s, gyroscope_rad_s + 3 * k, accelerometer_m_s2 + 3 * k, m, dt_s);
+        }
+        lc_quat q = lc_fusion_compose(&s);
+        double *out = orientation_wxyz + 4 * k;
+        double sign = q.w * out[0] + q.x * out[1] + q.y * out[2] + q.z * out[3] < 0.0 ? -1.0 : 1.0;
+        lc_quat mean = {out[0] + sign * q.w, out[1] + sign * q.x, out[2] + sign * q.y, out[3] + sign * q.z};
+        mean = lc_quat_normalize(mean);
+        out[0] = mean.w;
+        out[1] = mean.x;
+        out[2] = mean.y;
+        out[3] = mean.z;
+        if (flags_out) flags_out[k] = (uint8_t)(flags_out[k] | flags);
+        if (bias_out)
+            for (int i = 0; i < 3; i++)
+                bias_out[3 * k + (size_t)i] = 0.5 * (bias_out[3 * k + (size_t)i] + s.bias_rad_s[i]);
+    }
+    if (processed_out) *processed_out = count;
+    return LC_OK;
+}
+
 lc_status lc_fusion_orientation(const lc_fusion_state *state, lc_quat *orientation_out)
 {
     if (!state || !orientation_out) return LC_ERR_ARGUMENT;
@@ -333,5 +582,7 @@ lc_status lc_fusion_get_diagnostics(const lc_fusion_state *state, lc_fusion_diag
     out->rest_duration_s = state->rest_duration_s;
     out->at_rest = state->at_rest;
     out->magnetic_disturbance = state->magnetic_disturbance;
+    out->heading_disturbance = state->heading_disturbance;
+    out->heading_reject_duration_s = state->heading_reject_duration_s;
     return LC_OK;
 }

@@ -108,9 +108,10 @@ static void track_constant_rate(const double rate_rad_s[3], int use_magnetometer
         CHECK_EQ_INT(s.at_rest, 0);
     }
     CHECK(worst < 1e-3);
-    CHECK_NEAR(s.bias_rad_s[0], 0.0, 0.0);
-    CHECK_NEAR(s.bias_rad_s[1], 0.0, 0.0);
-    CHECK_NEAR(s.bias_rad_s[2], 0.0, 0.0);
+    /* Consistent readings: the corrections are rounding, the bias stays ~0. */
+    CHECK_NEAR(s.bias_rad_s[0], 0.0, 1e-12);
+    CHECK_NEAR(s.bias_rad_s[1], 0.0, 1e-12);
+    CHECK_NEAR(s.bias_rad_s[2], 0.0, 1e-12);
 }
 
 static void test_constant_rate_is_tracked(void)
@@ -194,6 +195,216 @@ static void test_magnetic_disturbance_is_rejected(void)
     for (int k = 0; k < (int)(16.0 * RATE_HZ); k++)
         CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, disturbed, 1.0 / RATE_HZ, &q), LC_OK);
     CHECK_EQ_INT(s.magnetic_disturbance, 0);
+}
+
+/* A sensor that never rests and turns about all axes: heading 0.5 t,
+ * pitch 20 deg sin(0.9 t), roll 25 deg sin(1.3 t) (t in s). truth(t) and the
+ * sensor-frame rate at t from the ZYX kinematics. */
+static lc_quat swaying_truth(double t)
+{
+    return lc_quat_from_heading_pitch_roll(0.5 * t, 20.0 * DEG * sin(0.9 * t), 25.0 * DEG * sin(1.3 * t));
+}
+
+static void swaying_rate(double t, double omega[3])
+{
+    double theta = 20.0 * DEG * sin(0.9 * t), phi = 25.0 * DEG * sin(1.3 * t);
+    double psi_dot = 0.5, theta_dot = 0.9 * 20.0 * DEG * cos(0.9 * t), phi_dot = 1.3 * 25.0 * DEG * cos(1.3 * t);
+    omega[0] = phi_dot - psi_dot * sin(theta);
+    omega[1] = theta_dot * cos(phi) + psi_dot * sin(phi) * cos(theta);
+    omega[2] = -theta_dot * sin(phi) + psi_dot * cos(phi) * cos(theta);
+}
+
+/* Sample k at RATE_HZ: the truth and readings at t_k, the rate at the middle
+ * of the interval ending at t_k plus bias (the rate that interval integrates). */
+static void swaying_sample(int k, const double bias[3], lc_quat *truth, double w[3], double f[3], double m[3])
+{
+    double dt = 1.0 / RATE_HZ;
+    *truth = swaying_truth(k * dt);
+    swaying_rate((k - 0.5) * dt, w);
+    for (int i = 0; i < 3; i++) w[i] += bias[i];
+    readings(*truth, f, m);
+}
+
+/* The rotation about NED down between two orientations, rad, in (-pi, pi]. */
+static double heading_difference(lc_quat estimate, lc_quat truth)
+{
+    lc_quat e = lc_quat_multiply(estimate, lc_quat_conjugate(truth));
+    double h = 2.0 * atan2(e.z, e.w);
+    if (h > PI) h -= 2.0 * PI;
+    if (h <= -PI) h += 2.0 * PI;
+    return h;
+}
+
+static void test_bias_is_learned_in_motion(void)
+{
+    /* Never at rest; consistent readings; a constant bias of 0.5, -0.4,
+     * 0.3 deg/s. The inclination and heading corrections learn it: within
+     * 0.1 deg/s per axis after 120 s (measured: 0.07, 0.06, 0.01 deg/s). */
+    for (int use_mag = 1; use_mag >= 0; use_mag--) {
+        lc_fusion_params p = lc_fusion_default_params();
+        lc_fusion_state s;
+        CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
+        const double bias[3] = {0.5 * DEG, -0.4 * DEG, 0.3 * DEG};
+        double w[3], f[3], m[3], early = 0.0;
+        lc_quat q, truth;
+        for (int k = 0; k <= (int)(120.0 * RATE_HZ); k++) {
+            swaying_sample(k, bias, &truth, w, f, m);
+            CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, use_mag ? m : NULL, 1.0 / RATE_HZ, &q), LC_OK);
+            CHECK_EQ_INT(s.at_rest, 0);
+            if (k == (int)(5.0 * RATE_HZ)) early = fabs(s.bias_rad_s[0] - bias[0]);
+        }
+        CHECK(early > 0.1 * DEG); /* not known at once */
+        /* 6-axis: the sensor's z axis stays within 32 deg of the vertical,
+         * about which gravity says nothing: only x and y are learned well. */
+        for (int i = 0; i < (use_mag ? 3 : 2); i++) CHECK_NEAR(s.bias_rad_s[i], bias[i], 0.1 * DEG);
+        if (use_mag) CHECK(rotation_distance(q, truth) < 0.5 * DEG);
+    }
+}
+
+/* The field of a world-fixed 20 uT east (NED y) disturbance added to m at truth. */
+static void add_east_field(lc_quat truth, double m[3])
+{
+    lc_vec3 extra = lc_quat_rotate(lc_quat_conjugate(truth), (lc_vec3){0.0, 20.0, 0.0});
+    m[0] += extra.x;
+    m[1] += extra.y;
+    m[2] += extra.z;
+}
+
+static void test_horizontal_disturbance_is_bridged(void)
+{
+    /* A world-fixed +20 uT horizontal field (east) for 10 s from 120 s on
+     * the swaying sensor (gyroscope bias 0.5, -0.4, 0.3 deg/s, learned in
+     * motion): the field's heading turns by atan(20 / 21.1) = 43.5 deg, its
+     * norm grows by 7.6 % and its dip falls by 9.3 deg, inside the norm/dip
+     * tolerances. */
+    lc_fusion_params p = lc_fusion_default_params();
+    const double bias[3] = {0.5 * DEG, -0.4 * DEG, 0.3 * DEG};
+    for (int gate = 1; gate >= 0; gate--) {
+        if (!gate) p.heading_tolerance_rad = 4.0; /* never rejects */
+        lc_fusion_state s;
+        CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
+        double w[3], f[3], m[3], worst_during = 0.0, worst_late = 0.0;
+        int flagged = 0, used_during = 0, norm_flags = 0, false_alarms = 0;
+        lc_quat truth;
+        for (int k = 0; k <= (int)(170.0 * RATE_HZ); k++) {
+            double t = k / RATE_HZ;
+            swaying_sample(k, bias, &truth, w, f, m);
+            int disturbed = t >= 120.0 && t < 130.0;
+            if (disturbed) add_east_field(truth, m);
+            uint8_t flags;
+            double out[4];
+            CHECK_EQ_INT(lc_fusion_batch(&p, &s, 1, w, f, m, 1.0 / RATE_HZ, out, &flags, NULL, NULL), LC_OK);
+            lc_quat q = {out[0], out[1], out[2], out[3]};
+            double h = fabs(heading_difference(q, truth));
+            if (disturbed) {
+                if (h > worst_during) worst_during = h;
+                flagged += (flags & LC_FUSION_FLAG_HEADING_DISTURBANCE) != 0;
+                used_during += (flags & LC_FUSION_FLAG_MAGNETOMETER_USED) != 0;
+                norm_flags += (flags & LC_FUSION_FLAG_MAGNETIC_DISTURBANCE) != 0;
+            } else {
+                if (t >= 150.0 && h > worst_late) worst_late = h;
+                if (t > 20.0) false_alarms += (flags & LC_FUSION_FLAG_HEADING_DISTURBANCE) != 0;
+            }
+        }
+        CHECK_EQ_INT(norm_flags, 0); /* the norm/dip test does not see it */
+        if (gate) {
+            CHECK(flagged >= (int)(9.9 * RATE_HZ)); /* the heading test does, at once */
+            CHECK(used_during <= (int)(0.1 * RATE_HZ));
+            CHECK_EQ_INT(false_alarms, 0);
+            CHECK(worst_during < 1.0 * DEG);
+            CHECK(worst_late < 0.5 * DEG); /* recovered within 20 s */
+        } else {
+            CHECK(worst_during > 10.0 * DEG); /* without it the field pulls the heading away */
+        }
+    }
+}
+
+static void test_new_heading_is_accepted_after_heading_new_field_time(void)
+{
+    /* At rest, the field turned by a world-fixed 20 uT for good: rejected
+     * until heading_new_field_time_s (90 s), then taken. */
+    lc_fusion_params p = lc_fusion_default_params();
+    p.heading_drift_rad_s = 1e-9; /* only the consistency rule may accept it */
+    lc_fusion_state s;
+    CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
+    lc_quat truth = lc_quat_from_heading_pitch_roll(30.0 * DEG, 0.0, 0.0);
+    double w[3] = {0.0, 0.0, 0.0}, f[3], m[3];
+    readings(truth, f, m);
+    lc_vec3 extra = lc_quat_rotate(lc_quat_conjugate(truth), (lc_vec3){0.0, 20.0, 0.0});
+    double turned[3] = {m[0] + extra.x, m[1] + extra.y, m[2] + extra.z};
+    lc_quat q;
+    for (int k = 0; k < (int)(30.0 * RATE_HZ); k++) CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, m, 0.01, &q), LC_OK);
+    for (int k = 0; k < (int)(89.0 * RATE_HZ); k++) {
+        CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, turned, 0.01, &q), LC_OK);
+        CHECK_EQ_INT(s.heading_disturbance, 1);
+    }
+    CHECK(rotation_distance(q, truth) < 1e-6);
+    for (int k = 0; k < (int)(2.0 * RATE_HZ); k++)
+        CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, turned, 0.01, &q), LC_OK);
+    CHECK_EQ_INT(s.heading_disturbance, 0);
+    double expected = atan2(20.0, FIELD_UT * cos(DIP)); /* the new field's heading offset */
+    CHECK_NEAR(fabs(heading_difference(q, truth)), expected, 1e-3);
+}
+
+static void test_offline_beats_causal(void)
+{
+    /* The swaying sensor with a biased gyroscope, 60 s: the causal filter's
+     * error is largest at the start (bias not yet learned); the offline
+     * estimate starts converged. */
+    enum { N = 6000 };
+    static double gyro[3 * N], acc[3 * N], mag[3 * N], causal[4 * N], offline[4 * N], bias_out[3 * N];
+    static uint8_t flags[N];
+    static lc_quat truth[N];
+    const double bias[3] = {0.5 * DEG, -0.4 * DEG, 0.3 * DEG};
+    for (int k = 0; k < N; k++) swaying_sample(k, bias, truth + k, gyro + 3 * k, acc + 3 * k, mag + 3 * k);
+    lc_fusion_params p = lc_fusion_default_params();
+    lc_fusion_state s;
+    CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
+    CHECK_EQ_INT(lc_fusion_batch(&p, &s, N, gyro, acc, mag, 1.0 / RATE_HZ, causal, NULL, NULL, NULL), LC_OK);
+    size_t processed = 0;
+    CHECK_EQ_INT(lc_fusion_offline(&p, N, gyro, acc, mag, 1.0 / RATE_HZ, offline, flags, bias_out, &processed),
+                 LC_OK);
+    CHECK_EQ_INT(processed, N);
+    double sum_causal = 0.0, sum_offline = 0.0, worst_offline = 0.0;
+    for (int k = 0; k < N; k++) {
+        lc_quat a = {causal[4 * k], causal[4 * k + 1], causal[4 * k + 2], causal[4 * k + 3]};
+        lc_quat b = {offline[4 * k], offline[4 * k + 1], offline[4 * k + 2], offline[4 * k + 3]};
+        double ea = rotation_distance(a, truth[k]), eb = rotation_distance(b, truth[k]);
+        CHECK_NEAR(b.w * b.w + b.x * b.x + b.y * b.y + b.z * b.z, 1.0, 1e-12);
+        sum_causal += ea * ea;
+        sum_offline += eb * eb;
+        if (eb > worst_offline) worst_offline = eb;
+        CHECK_EQ_INT(flags[k] & LC_FUSION_FLAG_AT_REST, 0);
+    }
+    double rms_causal = sqrt(sum_causal / N), rms_offline = sqrt(sum_offline / N);
+    CHECK(rms_offline < 0.5 * rms_causal);
+    CHECK(worst_offline < 1.0 * DEG);
+    /* The bias output (mean of both passes) is near the truth from sample 0. */
+    for (int i = 0; i < 3; i++) CHECK_NEAR(bias_out[i], bias[i], 0.15 * DEG);
+
+    /* A static sensor: exact from the first sample. */
+    lc_quat still = truth[0];
+    for (int k = 0; k < 300; k++) {
+        readings(still, acc + 3 * k, mag + 3 * k);
+        gyro[3 * k] = gyro[3 * k + 1] = gyro[3 * k + 2] = 0.0;
+    }
+    CHECK_EQ_INT(lc_fusion_offline(&p, 300, gyro, acc, mag, 0.01, offline, NULL, NULL, NULL), LC_OK);
+    for (int k = 0; k < 300; k++) {
+        lc_quat b = {offline[4 * k], offline[4 * k + 1], offline[4 * k + 2], offline[4 * k + 3]};
+        CHECK(rotation_distance(b, still) < 1e-9);
+    }
+    /* One sample, no samples, errors. */
+    CHECK_EQ_INT(lc_fusion_offline(&p, 1, gyro, acc, mag, 0.01, offline, NULL, NULL, NULL), LC_OK);
+    CHECK(rotation_distance((lc_quat){offline[0], offline[1], offline[2], offline[3]}, still) < 1e-9);
+    CHECK_EQ_INT(lc_fusion_offline(&p, 0, NULL, NULL, NULL, 0.01, NULL, NULL, NULL, &processed), LC_OK);
+    CHECK_EQ_INT(processed, 0);
+    gyro[3 * 7 + 1] = NAN;
+    CHECK_EQ_INT(lc_fusion_offline(&p, 20, gyro, acc, mag, 0.01, offline, NULL, NULL, &processed), LC_ERR_ARGUMENT);
+    CHECK_EQ_INT(processed, 7);
+    CHECK_EQ_INT(lc_fusion_offline(&p, 20, gyro, acc, mag, 0.0, offline, NULL, NULL, NULL), LC_ERR_ARGUMENT);
+    lc_fusion_params broken = p;
+    broken.heading_tolerance_rad = -1.0;
+    CHECK_EQ_INT(lc_fusion_offline(&broken, 20, gyro, acc, mag, 0.01, offline, NULL, NULL, NULL), LC_ERR_CONFIG);
 }
 
 /* Deterministic noisy samples of a moving sensor. */
@@ -303,6 +514,10 @@ int main(int argc, char **argv)
     test_constant_rate_is_tracked();
     test_bias_is_learned_at_rest();
     test_magnetic_disturbance_is_rejected();
+    test_bias_is_learned_in_motion();
+    test_horizontal_disturbance_is_bridged();
+    test_new_heading_is_accepted_after_heading_new_field_time();
+    test_offline_beats_causal();
     test_batch_equals_streaming_and_restore();
     test_errors();
     return lc_test_finish("test_fusion");

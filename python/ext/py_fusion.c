@@ -44,6 +44,61 @@ static int lc_fusion_struct_from_bytes(PyObject *obj, void *dst, size_t size, co
     return 0;
 }
 
+/* The input and output buffers of one call. */
+typedef struct lc_fusion_buffers {
+    Py_buffer out, gyro, acc, mag, flags, bias;
+    int have_gyro, have_acc, have_mag, have_flags, have_bias;
+    Py_ssize_t rows;
+} lc_fusion_buffers;
+
+static void lc_fusion_release(lc_fusion_buffers *b)
+{
+    if (b->have_bias) PyBuffer_Release(&b->bias);
+    if (b->have_flags) PyBuffer_Release(&b->flags);
+    if (b->have_mag) PyBuffer_Release(&b->mag);
+    if (b->have_acc) PyBuffer_Release(&b->acc);
+    if (b->have_gyro) PyBuffer_Release(&b->gyro);
+    PyBuffer_Release(&b->out);
+}
+
+/* Acquires out (N x 4 float64, writable), gyroscope, accelerometer and the
+ * optional magnetometer (N x 3 float64), flags (N uint8) and bias (N x 3).
+ * Returns 0, or -1 with an exception set and nothing held. */
+static int lc_fusion_acquire(lc_fusion_buffers *b, PyObject *gyro_obj, PyObject *acc_obj, PyObject *mag_obj,
+                             PyObject *out_obj, PyObject *flags_obj, PyObject *bias_obj)
+{
+    memset(b, 0, sizeof *b);
+    if (PyObject_GetBuffer(out_obj, &b->out, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) return -1;
+    Py_ssize_t row_bytes = (Py_ssize_t)(4 * sizeof(double));
+    b->rows = b->out.len / row_bytes;
+    if (b->out.itemsize != (Py_ssize_t)sizeof(double) || b->out.len != b->rows * row_bytes) {
+        PyErr_Format(PyExc_ValueError, "out: expected N x 4 float64");
+        goto fail;
+    }
+    Py_ssize_t vec_bytes = b->rows * (Py_ssize_t)(3 * sizeof(double));
+    if (lc_fusion_buffer(gyro_obj, &b->gyro, 0, (Py_ssize_t)sizeof(double), vec_bytes, "gyroscope") < 0) goto fail;
+    b->have_gyro = 1;
+    if (lc_fusion_buffer(acc_obj, &b->acc, 0, (Py_ssize_t)sizeof(double), vec_bytes, "accelerometer") < 0) goto fail;
+    b->have_acc = 1;
+    if (mag_obj != Py_None) {
+        if (lc_fusion_buffer(mag_obj, &b->mag, 0, (Py_ssize_t)sizeof(double), vec_bytes, "magnetometer") < 0)
+            goto fail;
+        b->have_mag = 1;
+    }
+    if (flags_obj != Py_None) {
+        if (lc_fusion_buffer(flags_obj, &b->flags, 1, 1, b->rows, "flags") < 0) goto fail;
+        b->have_flags = 1;
+    }
+    if (bias_obj != Py_None) {
+        if (lc_fusion_buffer(bias_obj, &b->bias, 1, (Py_ssize_t)sizeof(double), vec_bytes, "bias") < 0) goto fail;
+        b->have_bias = 1;
+    }
+    return 0;
+fail:
+    lc_fusion_release(b);
+    return -1;
+}
+
 PyDoc_STRVAR(lc_py_fusion_batch_doc,
              "fusion_batch(gyroscope, accelerometer, magnetometer, dt, params, out, flags, bias, state)\n--\n\n"
              "Runs the fusion filter over N samples. gyroscope (rad/s), accelerometer (m/s^2),\n"
@@ -73,40 +128,15 @@ static PyObject *lc_py_fusion_batch(PyObject *self, PyObject *args)
         return NULL;
     }
 
-    Py_buffer out, gyro, acc, mag, flags, bias;
-    int have_mag = 0, have_flags = 0, have_bias = 0, have_gyro = 0, have_acc = 0;
+    lc_fusion_buffers b;
+    if (lc_fusion_acquire(&b, gyro_obj, acc_obj, mag_obj, out_obj, flags_obj, bias_obj) < 0) return NULL;
     PyObject *result = NULL;
-    if (PyObject_GetBuffer(out_obj, &out, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) return NULL;
-    Py_ssize_t row_bytes = (Py_ssize_t)(4 * sizeof(double));
-    Py_ssize_t rows = out.len / row_bytes;
-    if (out.itemsize != (Py_ssize_t)sizeof(double) || out.len != rows * row_bytes) {
-        PyErr_Format(PyExc_ValueError, "out: expected N x 4 float64");
-        goto done;
-    }
-    Py_ssize_t vec_bytes = rows * (Py_ssize_t)(3 * sizeof(double));
-    if (lc_fusion_buffer(gyro_obj, &gyro, 0, (Py_ssize_t)sizeof(double), vec_bytes, "gyroscope") < 0) goto done;
-    have_gyro = 1;
-    if (lc_fusion_buffer(acc_obj, &acc, 0, (Py_ssize_t)sizeof(double), vec_bytes, "accelerometer") < 0) goto done;
-    have_acc = 1;
-    if (mag_obj != Py_None) {
-        if (lc_fusion_buffer(mag_obj, &mag, 0, (Py_ssize_t)sizeof(double), vec_bytes, "magnetometer") < 0) goto done;
-        have_mag = 1;
-    }
-    if (flags_obj != Py_None) {
-        if (lc_fusion_buffer(flags_obj, &flags, 1, 1, rows, "flags") < 0) goto done;
-        have_flags = 1;
-    }
-    if (bias_obj != Py_None) {
-        if (lc_fusion_buffer(bias_obj, &bias, 1, (Py_ssize_t)sizeof(double), vec_bytes, "bias") < 0) goto done;
-        have_bias = 1;
-    }
-
     size_t processed = 0;
     lc_status status;
     Py_BEGIN_ALLOW_THREADS
-    status = lc_fusion_batch(&params, &state, (size_t)rows, (const double *)gyro.buf, (const double *)acc.buf,
-                             have_mag ? (const double *)mag.buf : NULL, dt, (double *)out.buf,
-                             have_flags ? (uint8_t *)flags.buf : NULL, have_bias ? (double *)bias.buf : NULL,
+    status = lc_fusion_batch(&params, &state, (size_t)b.rows, (const double *)b.gyro.buf, (const double *)b.acc.buf,
+                             b.have_mag ? (const double *)b.mag.buf : NULL, dt, (double *)b.out.buf,
+                             b.have_flags ? (uint8_t *)b.flags.buf : NULL, b.have_bias ? (double *)b.bias.buf : NULL,
                              &processed);
     Py_END_ALLOW_THREADS
     if (status == LC_ERR_CONFIG)
@@ -115,14 +145,40 @@ static PyObject *lc_py_fusion_batch(PyObject *self, PyObject *args)
         PyErr_Format(PyExc_ValueError, "sample %zu: %s", processed, lc_status_string(status));
     else
         result = PyBytes_FromStringAndSize((const char *)&state, (Py_ssize_t)sizeof state);
-done:
-    if (have_bias) PyBuffer_Release(&bias);
-    if (have_flags) PyBuffer_Release(&flags);
-    if (have_mag) PyBuffer_Release(&mag);
-    if (have_acc) PyBuffer_Release(&acc);
-    if (have_gyro) PyBuffer_Release(&gyro);
-    PyBuffer_Release(&out);
+    lc_fusion_release(&b);
     return result;
+}
+
+PyDoc_STRVAR(lc_py_fusion_offline_doc,
+             "fusion_offline(gyroscope, accelerometer, magnetometer, dt, params, out, flags, bias)\n--\n\n"
+             "The non-causal forward-backward estimate (lc_fusion_offline) of a whole recording.\n"
+             "Arguments as fusion_batch without a state; returns None. Raises ValueError naming\n"
+             "the first failing sample.");
+
+static PyObject *lc_py_fusion_offline(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *gyro_obj, *acc_obj, *mag_obj, *params_obj, *out_obj, *flags_obj, *bias_obj;
+    double dt;
+    if (!PyArg_ParseTuple(args, "OOOdOOOO:fusion_offline", &gyro_obj, &acc_obj, &mag_obj, &dt, &params_obj, &out_obj,
+                          &flags_obj, &bias_obj))
+        return NULL;
+    lc_fusion_params params;
+    if (lc_fusion_struct_from_bytes(params_obj, &params, sizeof params, "params") < 0) return NULL;
+    lc_fusion_buffers b;
+    if (lc_fusion_acquire(&b, gyro_obj, acc_obj, mag_obj, out_obj, flags_obj, bias_obj) < 0) return NULL;
+    size_t processed = 0;
+    lc_status status;
+    Py_BEGIN_ALLOW_THREADS
+    status = lc_fusion_offline(&params, (size_t)b.rows, (const double *)b.gyro.buf, (const double *)b.acc.buf,
+                               b.have_mag ? (const double *)b.mag.buf : NULL, dt, (double *)b.out.buf,
+                               b.have_flags ? (uint8_t *)b.flags.buf : NULL,
+                               b.have_bias ? (double *)b.bias.buf : NULL, &processed);
+    Py_END_ALLOW_THREADS
+    lc_fusion_release(&b);
+    if (status == LC_ERR_CONFIG) return PyErr_Format(PyExc_ValueError, "params: %s", lc_status_string(status));
+    if (status != LC_OK) return PyErr_Format(PyExc_ValueError, "sample %zu: %s", processed, lc_status_string(status));
+    Py_RETURN_NONE;
 }
 
 PyDoc_STRVAR(lc_py_fusion_default_params_doc,
@@ -156,6 +212,12 @@ static PyObject *lc_py_fusion_params_layout(PyObject *self, PyObject *args)
         {"magnetic_dip_tolerance_rad", "f8", offsetof(lc_fusion_params, magnetic_dip_tolerance_rad)},
         {"tau_magnetic_reference_s", "f8", offsetof(lc_fusion_params, tau_magnetic_reference_s)},
         {"new_field_time_s", "f8", offsetof(lc_fusion_params, new_field_time_s)},
+        {"tau_bias_motion_s", "f8", offsetof(lc_fusion_params, tau_bias_motion_s)},
+        {"heading_tolerance_rad", "f8", offsetof(lc_fusion_params, heading_tolerance_rad)},
+        {"heading_drift_rad_s", "f8", offsetof(lc_fusion_params, heading_drift_rad_s)},
+        {"heading_new_field_time_s", "f8", offsetof(lc_fusion_params, heading_new_field_time_s)},
+        {"tau_bias_heading_s", "f8", offsetof(lc_fusion_params, tau_bias_heading_s)},
+        {"bias_motion_accelerometer_m_s2", "f8", offsetof(lc_fusion_params, bias_motion_accelerometer_m_s2)},
     };
     return lc_py_layout(fields, sizeof fields / sizeof fields[0], sizeof(lc_fusion_params));
 }
@@ -190,12 +252,23 @@ static PyObject *lc_py_fusion_state_layout(PyObject *self, PyObject *args)
         {"magnetic_reference_known", int_format, offsetof(lc_fusion_state, magnetic_reference_known)},
         {"at_rest", int_format, offsetof(lc_fusion_state, at_rest)},
         {"magnetic_disturbance", int_format, offsetof(lc_fusion_state, magnetic_disturbance)},
+        {"heading_reject_duration_s", "f8", offsetof(lc_fusion_state, heading_reject_duration_s)},
+        {"heading_allowance_rad", "f8", offsetof(lc_fusion_state, heading_allowance_rad)},
+        {"heading_candidate_rad", "f8", offsetof(lc_fusion_state, heading_candidate_rad)},
+        {"heading_candidate_duration_s", "f8", offsetof(lc_fusion_state, heading_candidate_duration_s)},
+        {"bias_motion_time_s", "f8", offsetof(lc_fusion_state, bias_motion_time_s)},
+        {"bias_heading_time_s", "f8", offsetof(lc_fusion_state, bias_heading_time_s)},
+        {"tilt_regressor_stage", "(6,)f8", offsetof(lc_fusion_state, tilt_regressor_stage)},
+        {"tilt_regressor", "(6,)f8", offsetof(lc_fusion_state, tilt_regressor)},
+        {"turn_regressor", "(3,)f8", offsetof(lc_fusion_state, turn_regressor)},
+        {"heading_disturbance", int_format, offsetof(lc_fusion_state, heading_disturbance)},
     };
     return lc_py_layout(fields, sizeof fields / sizeof fields[0], sizeof(lc_fusion_state));
 }
 
 static PyMethodDef lc_fusion_methods[] = {
     {"fusion_batch", lc_py_fusion_batch, METH_VARARGS, lc_py_fusion_batch_doc},
+    {"fusion_offline", lc_py_fusion_offline, METH_VARARGS, lc_py_fusion_offline_doc},
     {"fusion_default_params", lc_py_fusion_default_params, METH_NOARGS, lc_py_fusion_default_params_doc},
     {"fusion_params_layout", lc_py_fusion_params_layout, METH_NOARGS, lc_py_fusion_params_layout_doc},
     {"fusion_state_layout", lc_py_fusion_state_layout, METH_NOARGS, lc_py_fusion_state_layout_doc},

@@ -173,20 +173,20 @@ def test_bad_input_names_what_is_wrong():
 # Total RMSE (degrees) measured with the default settings, and the bound
 # asserted (about 15 % above; VQF 2.1.2's 9D batch gives 1.38, 1.75, 1.55).
 BROAD_BOUNDS = {
-    "02_undisturbed_slow_rotation_B": 1.40 * 1.15,
-    "07_undisturbed_fast_rotation_B": 2.00 * 1.15,
-    "24_disturbed_tapping_A": 1.52 * 1.15,
+    "02_undisturbed_slow_rotation_B": 1.39 * 1.15,
+    "07_undisturbed_fast_rotation_B": 1.64 * 1.15,
+    "24_disturbed_tapping_A": 1.43 * 1.15,
 }
 
 
-def _broad_total_rmse_deg(path: Path) -> float:
+def _broad_total_rmse_deg(path: Path, offline: bool = False) -> float:
     h5py = pytest.importorskip("h5py")
     with h5py.File(path, "r") as f:
         rate = float(f.attrs["sampling_rate"])
         gyr, acc, mag = (np.asarray(f[k][:], dtype=np.float64) for k in ("imu_gyr", "imu_acc", "imu_mag"))
         opt = np.asarray(f["opt_quat"][:], dtype=np.float64)
         movement = np.asarray(f["movement"][:], dtype=bool)
-    q = orientation.estimate(gyr, acc, mag, rate=rate, method="fusion", frame="ENU")
+    q = orientation.estimate(gyr, acc, mag, rate=rate, method="fusion", frame="ENU", offline=offline)
     keep = movement & np.isfinite(opt).all(axis=1)
     # BROAD's total error: the angle of q_imu ⊗ q_opt⁻¹.
     error = (rotation(q[keep]) * rotation(opt[keep]).inv()).magnitude()
@@ -200,3 +200,146 @@ def test_broad_total_rmse_within_measured_bound(trial):
         pytest.skip(f"BROAD trial {path} is not present (shared data not mounted)")
     rmse = _broad_total_rmse_deg(path)
     assert rmse < BROAD_BOUNDS[trial], f"{trial}: total RMSE {rmse:.3f} deg"
+
+
+def test_broad_offline_beats_causal():
+    # Measured: 07 causal 1.64, offline 1.43 degrees.
+    path = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
+    if not path.exists():
+        pytest.skip(f"BROAD trial {path} is not present (shared data not mounted)")
+    causal = _broad_total_rmse_deg(path)
+    offline = _broad_total_rmse_deg(path, offline=True)
+    assert offline < 0.95 * causal, (causal, offline)
+
+
+# ---- in-motion bias, the horizontal disturbance, offline -----------------------
+
+
+def heading_error_deg(q: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Signed rotation about NED down of q ⊗ truth⁻¹, degrees."""
+    e = quaternion.multiply(q, quaternion.conjugate(truth))
+    return np.degrees(2.0 * np.arctan2(e[:, 3], e[:, 0]))
+
+
+def test_disturbance_scenario_is_what_it_says():
+    quiet = dict(gyroscope_bias_deg_s=0.0, gyroscope_noise_deg_s_sqrt_hz=0.0, accelerometer_noise_m_s2=0.0,
+                 magnetometer_noise_uT=0.0, body_acceleration_m=0.0, ramp_s=0.0)
+    scenario = orientation.disturbance_scenario(30.0, 10.0, rate=RATE, seed=4, **quiet)
+    gyro, acc, mag, truth, disturbed = scenario
+    n = int(30 * RATE)
+    assert gyro.shape == acc.shape == mag.shape == (n, 3) and truth.shape == (n, 4)
+    assert disturbed.sum() == int(10 * RATE) and scenario.start_s == 10.0
+    # The rates are those of the orientation (scipy), at the interval middles.
+    step = (rotation(truth[:-1]).inv() * rotation(truth[1:])).as_rotvec()
+    np.testing.assert_allclose(step, gyro[1:] / RATE, atol=2e-6)
+    assert np.linalg.norm(gyro, axis=1).min() > 0.1  # never at rest
+    # Readings: gravity and the earth field (plus the disturbance) seen from the sensor.
+    np.testing.assert_allclose(rotation(truth).apply(acc), np.tile([0, 0, -9.80665], (n, 1)), atol=1e-9)
+    field_ned = rotation(truth).apply(mag)
+    np.testing.assert_allclose(field_ned[~disturbed], np.tile(scenario.field_ned_uT, ((~disturbed).sum(), 1)),
+                               atol=1e-9)
+    h = 51.53 * np.cos(np.radians(65.43))  # 21.42 µT horizontal
+    inside = field_ned[disturbed][0]
+    east, north = 20 * np.sin(np.radians(85)), h + 20 * np.cos(np.radians(85))
+    np.testing.assert_allclose(inside[:2], [north, east], atol=1e-9)
+    # Heading turned by ~40.7°, norm +8.6 %, dip -8.5°: inside a 10 %/10° norm/dip test.
+    assert np.degrees(np.arctan2(east, north)) == pytest.approx(40.7, abs=0.05)
+    assert np.linalg.norm(inside) / 51.53 - 1 == pytest.approx(0.086, abs=0.001)
+    assert np.degrees(np.arctan2(inside[2], np.hypot(*inside[:2]))) - 65.43 == pytest.approx(-8.5, abs=0.05)
+    # Noise and bias as documented.
+    noisy = orientation.disturbance_scenario(60.0, 0.0, rate=RATE, seed=4)
+    assert np.all(np.abs(noisy.gyroscope_bias_rad_s) <= np.radians(0.5))
+    rate_error = noisy.gyroscope - orientation.disturbance_scenario(60.0, 0.0, rate=RATE, seed=4, **{
+        **quiet, "gyroscope_bias_deg_s": 0.5}).gyroscope
+    assert np.std(rate_error) == pytest.approx(np.radians(0.035) * np.sqrt(RATE / 2), rel=0.05)
+    assert not noisy.disturbed.any()
+    with pytest.raises(ConfigError, match="does not fit"):
+        orientation.disturbance_scenario(10.0, 5.0, rate=RATE, start_s=6.0)
+
+
+def test_gyro_bias_is_learned_in_motion():
+    scenario = orientation.disturbance_scenario(120.0, 0.0, rate=RATE, seed=2)
+    q, diag = orientation.fusion(scenario.gyroscope, scenario.accelerometer, scenario.magnetometer, rate=RATE,
+                                 diagnostics=True)
+    assert not diag["at_rest"].any()
+    error = np.degrees(np.abs(diag["bias_rad_s"] - scenario.gyroscope_bias_rad_s))  # deg/s
+    # Measured (seed 2): 0.44 deg/s at the start, 0.034, 0.022, 0.021 deg/s after 120 s.
+    assert error[0].max() > 0.3
+    assert error[-1].max() < 0.06
+    # With the motion estimators slowed to a crawl the bias stays unlearned.
+    _, slow = orientation.fusion(scenario.gyroscope, scenario.accelerometer, scenario.magnetometer, rate=RATE,
+                                 diagnostics=True, params={"tau_bias_motion_s": 1e9, "tau_bias_heading_s": 1e9,
+                                                           "tau_accelerometer_s": 1e6, "tau_magnetometer_s": 1e6})
+    assert np.degrees(np.abs(slow["bias_rad_s"][-1] - scenario.gyroscope_bias_rad_s)).max() > 0.1
+
+
+def _disturbance_run(disturbance_s: float, lead_s: float = 80.0, tail_s: float = 40.0, **kwargs):
+    scenario = orientation.disturbance_scenario(lead_s + disturbance_s + tail_s, disturbance_s, rate=RATE, seed=1,
+                                                start_s=lead_s)
+    q, diag = orientation.fusion(scenario.gyroscope, scenario.accelerometer, scenario.magnetometer, rate=RATE,
+                                 diagnostics=True, **kwargs)
+    return scenario, heading_error_deg(q, scenario.orientation), diag
+
+
+def test_ten_second_horizontal_disturbance_keeps_the_heading():
+    scenario, error, diag = _disturbance_run(10.0)
+    mask = scenario.disturbed
+    # The norm/dip test does not see it; the heading test flags it at once.
+    assert not diag["magnetic_disturbance"].any()
+    assert diag["heading_disturbance"][mask].mean() > 0.95
+    assert not diag["heading_disturbance"][scenario.time_s > 20.0][~mask[scenario.time_s > 20.0]].any()
+    # Measured (seed 1): at most 1.05 degrees during, 0.46 rms after.
+    assert np.abs(error[mask]).max() < 2.0
+    after = scenario.time_s >= scenario.stop_s
+    assert np.sqrt(np.mean(error[after] ** 2)) < 1.0
+    # Without the heading test the field pulls the heading by tens of degrees.
+    _, pulled, _ = _disturbance_run(10.0, params={"heading_tolerance_rad": 4.0})
+    assert np.abs(pulled[mask]).max() > 15.0
+
+
+def test_thirty_second_horizontal_disturbance_stays_bounded_and_recovers():
+    scenario, error, diag = _disturbance_run(30.0)
+    mask, t = scenario.disturbed, scenario.time_s
+    # Gyroscope alone for 30 s with the bias learned in motion: measured at
+    # most 3.1 degrees (seed 1); recovery (|error| < 2 degrees for good)
+    # 5.1 s after the end.
+    assert np.abs(error[mask]).max() < 5.0
+    late = np.flatnonzero((t >= scenario.stop_s) & (np.abs(error) >= 2.0))
+    recovery_s = (t[late[-1]] - scenario.stop_s) if late.size else 0.0
+    assert recovery_s < 10.0
+    assert not diag["heading_disturbance"][t > scenario.stop_s + 1.0].any()
+
+
+def test_offline_beats_causal_and_is_reachable_from_estimate():
+    scenario = orientation.disturbance_scenario(100.0, 10.0, rate=RATE, seed=3)
+    gyro, acc, mag, truth, mask = scenario
+    causal = orientation.fusion(gyro, acc, mag, rate=RATE)
+    offline, diag = orientation.fusion(gyro, acc, mag, rate=RATE, offline=True, diagnostics=True)
+    e_causal, e_offline = angle_deg(causal, rotation(truth)), angle_deg(offline, rotation(truth))
+    # Measured (seed 3): total RMSE 3.78 causal, 0.29 offline (degrees).
+    assert np.sqrt(np.mean(e_offline ** 2)) < 0.25 * np.sqrt(np.mean(e_causal ** 2))
+    np.testing.assert_allclose(np.linalg.norm(offline, axis=1), 1.0, atol=1e-12)
+    assert diag["final"] is None and diag["heading_disturbance"][mask].mean() > 0.9
+    via_estimate = orientation.estimate(gyro, acc, mag, rate=RATE, offline=True, frame="ENU")
+    np.testing.assert_array_equal(via_estimate, quaternion.ned_to_enu(offline))
+    six = orientation.estimate(gyro, acc, None, rate=RATE, method="fusion", offline=True)
+    assert six.shape == (gyro.shape[0], 4)
+
+
+def test_estimate_chooses_the_method_and_checks_options():
+    gyro, acc, mag = _noisy(200)
+    compass = np.zeros((200, 3))
+    fused = orientation.estimate(gyro, acc, mag, rate=RATE)
+    np.testing.assert_array_equal(fused, orientation.fusion(gyro, acc, mag, rate=RATE))
+    q, diag = orientation.estimate(gyro, acc, mag, rate=RATE, diagnostics=True)
+    np.testing.assert_array_equal(q, fused)
+    assert set(diag) == {"at_rest", "magnetic_disturbance", "heading_disturbance", "bias_rad_s", "final"}
+    assert {"heading_disturbance", "heading_reject_duration_s"} <= set(diag["final"])
+    np.testing.assert_array_equal(orientation.estimate(gyro, acc, rate=RATE, compass=compass),
+                                  orientation.thesis(gyro, compass, rate=RATE))
+    with pytest.raises(InputError, match="no compass and no magnetometer"):
+        orientation.estimate(gyro, acc, rate=RATE)
+    with pytest.raises(ConfigError, match="only method='fusion' takes offline"):
+        orientation.estimate(gyro, acc, rate=RATE, compass=compass, offline=True)
+    with pytest.raises(ConfigError, match="only method='fusion' takes diagnostics"):
+        orientation.estimate(gyro, acc, rate=RATE, method="thesis", compass=compass, diagnostics=True)

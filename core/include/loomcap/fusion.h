@@ -21,8 +21,27 @@
  *   norm or dip departs from the learned reference norm and dip by more than
  *   the thresholds; a new field consistent for new_field_time_s becomes the
  *   reference.
+ * - A sample that passes the norm and dip test but whose heading target
+ *   departs from the gyroscope-propagated heading by more than
+ *   heading_tolerance_rad plus a drift allowance (growing by
+ *   heading_drift_rad_s while the heading runs on the gyroscope alone,
+ *   shrinking with tau_magnetometer_s once it is corrected again) is
+ *   rejected too (heading disturbance: a world-fixed
+ *   field that turns the heading without changing norm or dip much). A
+ *   rejected heading that stays self-consistent for heading_new_field_time_s
+ *   becomes the heading (a new environment).
  * - At rest (gyroscope and accelerometer steady for rest_time_s) the
- *   gyroscope bias follows the low-pass-filtered rate (tau_bias_s).
+ *   gyroscope bias follows the low-pass-filtered rate (tau_bias_s). In
+ *   motion it follows the corrections' rate: the inclination correction's
+ *   horizontal part (tau_bias_motion_s) and, when the magnetometer is
+ *   accepted, the heading correction's change (tau_bias_heading_s), rotated
+ *   into the sensor frame and divided by dt, are the rate the gyroscope
+ *   missed, each through its regressor (the levelled axes in sensor
+ *   coordinates low-pass filtered like the correction itself). Each gain's
+ *   time constant starts at twice the lag of its loop (tau_accelerometer_s,
+ *   tau_magnetometer_s) and grows by half the time it has fed the bias up
+ *   to tau_bias_motion_s / tau_bias_heading_s; a bias learned at rest
+ *   (rest_time_s + 3 tau_bias_s) sets both to the settled gains.
  *
  * Every low-pass filter starts as a running mean of the samples seen (gain
  * max(1 - exp(-dt/tau), 1/n)) so the first estimate is available at once.
@@ -59,12 +78,19 @@ typedef struct lc_fusion_params {
     double magnetic_dip_tolerance_rad; /**< Largest deviation of the dip from the reference dip, rad (0.175, 10 deg). */
     double tau_magnetic_reference_s;   /**< Time constant of the reference norm and dip learning, s (20.0). */
     double new_field_time_s;        /**< Time a rejected but self-consistent field must persist to become the reference, s (20.0). */
+    double tau_bias_motion_s;       /**< Time constant of the bias estimate in motion from the inclination correction, s (200.0). */
+    double heading_tolerance_rad;   /**< Largest heading innovation accepted with no drift allowance, rad (0.1745, 10 deg). */
+    double heading_drift_rad_s;     /**< Growth of the drift allowance while the heading runs on the gyroscope alone, rad/s (0.00349, 0.2 deg/s). */
+    double heading_new_field_time_s; /**< Time a rejected heading must stay self-consistent to be accepted, s (90.0). */
+    double tau_bias_heading_s;      /**< Time constant of the bias estimate from the heading correction, s (300.0). */
+    double bias_motion_accelerometer_m_s2; /**< The inclination correction feeds the bias only while ||f| - |lowpass f|| is within this, m/s^2 (5.0). */
 } lc_fusion_params;
 
 /** Bits of the per-sample flags written by lc_fusion_batch. */
 #define LC_FUSION_FLAG_AT_REST 0x01u              /**< The sensor was detected at rest. */
 #define LC_FUSION_FLAG_MAGNETIC_DISTURBANCE 0x02u /**< The magnetometer sample was rejected. */
 #define LC_FUSION_FLAG_MAGNETOMETER_USED 0x04u    /**< The magnetometer sample corrected the heading. */
+#define LC_FUSION_FLAG_HEADING_DISTURBANCE 0x08u  /**< The sample passed norm and dip but its heading was rejected. */
 
 /** State of one sensor's filter. Plain data: save and restore by copying. */
 typedef struct lc_fusion_state {
@@ -89,6 +115,16 @@ typedef struct lc_fusion_state {
     int magnetic_reference_known;      /**< 1 once a magnetometer sample has been seen. */
     int at_rest;                       /**< 1 when the last sample was at rest. */
     int magnetic_disturbance;          /**< 1 when the last magnetometer sample was rejected. */
+    double heading_reject_duration_s;  /**< Time since the last accepted heading, s (0 while accepted). */
+    double heading_allowance_rad;      /**< Drift allowance added to heading_tolerance_rad, rad. */
+    double heading_candidate_rad;      /**< Innovation of a rejected heading being tracked, rad. */
+    double heading_candidate_duration_s; /**< How long that innovation has stayed self-consistent, s. */
+    double bias_motion_time_s;         /**< Time the inclination correction has fed the bias, s. */
+    double bias_heading_time_s;        /**< Time the heading correction has fed the bias, s. */
+    double tilt_regressor_stage[6];    /**< First low-pass stage of the levelled x and y axes in sensor coordinates, 1. */
+    double tilt_regressor[6];          /**< Their second stage: the regressor of the bias from the inclination, 1. */
+    double turn_regressor[3];          /**< Low-pass levelled z axis in sensor coordinates (heading's gain), 1. */
+    int heading_disturbance;           /**< 1 when the last sample's heading was rejected. */
 } lc_fusion_state;
 
 /** What the filter knows, for display and tests. */
@@ -100,6 +136,8 @@ typedef struct lc_fusion_diagnostics {
     double rest_duration_s;        /**< How long the rest criteria have held, s. */
     int at_rest;                   /**< 1 when the last sample was at rest. */
     int magnetic_disturbance;      /**< 1 when the last magnetometer sample was rejected. */
+    int heading_disturbance;       /**< 1 when the last sample's heading was rejected (norm and dip passed). */
+    double heading_reject_duration_s; /**< Time since the last accepted heading, s. */
 } lc_fusion_diagnostics;
 
 /** The default settings (values in lc_fusion_params's comments). */
@@ -154,6 +192,28 @@ LC_WARN_UNUSED lc_status lc_fusion_batch(const lc_fusion_params *params, lc_fusi
                                          const double *gyroscope_rad_s, const double *accelerometer_m_s2,
                                          const double *magnetometer_uT, double dt_s, double *orientation_wxyz,
                                          uint8_t *flags_out, double *bias_out, size_t *processed_out);
+
+/**
+ * Non-causal (offline) estimate of a whole recording: three passes, no
+ * allocation. Pass 1 runs forward from lc_fusion_init to learn bias,
+ * field reference and orientation; pass 2 runs backward in time (samples in
+ * reverse order, rates negated, rate k+1 integrated from sample k+1 to k)
+ * starting from pass 1's final state; pass 3 runs forward again starting
+ * from pass 2's final state. Both outputs are therefore converged from the
+ * first sample to the last, and their lags are opposite; the result is their
+ * normalised mean (signs aligned).
+ *
+ * Arguments as lc_fusion_batch, without a state. orientation_wxyz holds
+ * pass 2 between passes (no work buffer needed). flags_out (NULL or count
+ * bytes) receives the union of both passes' flags; bias_out (NULL or
+ * count x 3, rad/s) the mean of both passes' bias estimates.
+ * @return LC_OK; LC_ERR_ARGUMENT / LC_ERR_CONFIG as lc_fusion_batch, with
+ *         processed_out the failing sample (then the outputs are undefined).
+ */
+LC_WARN_UNUSED lc_status lc_fusion_offline(const lc_fusion_params *params, size_t count,
+                                           const double *gyroscope_rad_s, const double *accelerometer_m_s2,
+                                           const double *magnetometer_uT, double dt_s, double *orientation_wxyz,
+                                           uint8_t *flags_out, double *bias_out, size_t *processed_out);
 
 /** The current orientation q_sensor->NED of a state (identity before any sample).
  *  @return LC_OK, or LC_ERR_ARGUMENT for NULL. */
