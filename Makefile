@@ -39,16 +39,18 @@ py-install: $(VENV)/.deps
 py-test: py-install
 	LOOMCAP_HUB_BIN=$(BUILD)/c/hub $(PY) -m pytest -q python/tests
 
-test: c-test c-test-asan py-test
+test: c-test c-test-asan py-test web-test
 
 demo: py-install
 	$(VENV)/bin/loomcap demo --out $(OUT)
 
-# vqf is the orientation benchmark's peer, installed for the benchmark only.
+# vqf, imufusion and ahrs are the orientation benchmark's peers, installed for the benchmark only.
 bench: c-build py-install
 	$(PY) bench/run.py --build $(BUILD)/c
-	$(PY) -m pip install --quiet 'vqf>=2,<3'
+	$(PY) -m pip install --quiet 'vqf>=2,<3' 'imufusion>=1.2,<2' 'ahrs>=0.4,<0.5'
 	$(PY) bench/orientation.py
+	$(MAKE) --no-print-directory web
+	VENV=$(VENV) node bench/live.mjs
 
 clean:
 	rm -rf $(BUILD) $(OUT)
@@ -77,3 +79,36 @@ fuzz: fuzz-build
 
 fuzz-smoke:
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=6
+
+# The live viewer (web/, docs/live.md): `make web` installs the npm packages
+# pinned by web/package-lock.json (once per lock change) and bundles
+# web/src with three.js into web/dist/, which `loomcap live` serves.
+# `make web-test` drives `loomcap live --sim` from $(VENV) in Debian's
+# headless Chromium (/usr/bin/chromium) with playwright-core.
+.PHONY: web web-test
+web/node_modules/.installed: web/package.json web/package-lock.json
+	@command -v npm >/dev/null || { echo "make web: needs node and npm" >&2; exit 1; }
+	cd web && npm ci --no-audit --no-fund --loglevel=error
+	touch $@
+
+web: web/node_modules/.installed
+	cd web && node build.mjs
+
+web-test: web py-install
+	@test -x /usr/bin/chromium || { echo "make web-test: needs Debian's chromium (apt-get install chromium)" >&2; exit 1; }
+	cd web && VENV=$(VENV) node --test --test-concurrency=1 tests/
+
+# Property-based fuzzing of the Python readers (python/tests/test_fuzz_readers.py)
+# with FUZZ_PYTHON_SCALE times the examples `make test` runs (default 50 times).
+FUZZ_PYTHON_SCALE ?= 50
+.PHONY: fuzz-python
+fuzz-python: py-install
+	LOOMCAP_FUZZ_SCALE=$(FUZZ_PYTHON_SCALE) LOOMCAP_HUB_BIN=$(BUILD)/c/hub \
+	    $(PY) -m pytest -q python/tests/test_fuzz_readers.py
+
+# Fault injection end to end (docs/reliability.md): the tests, then the
+# measured sweeps of bench/faults.py (needs the hub programs).
+.PHONY: faults
+faults: c-build py-install
+	LOOMCAP_HUB_BIN=$(BUILD)/c/hub $(PY) -m pytest -q python/tests/test_faults.py
+	$(PY) bench/faults.py --hub-bin $(BUILD)/c/hub

@@ -158,7 +158,7 @@ static int run(lc_node_packet_version version, uint32_t periods, unsigned runs, 
     mock_board board;
     lc_node_hal hal = {&board,          mock_init,         mock_init,  mock_read_accelerometer,
                        mock_read_gyroscope, mock_read_compass, mock_write, mock_set_mode,
-                       mock_clock};
+                       mock_clock, NULL};
     lc_node_settings settings[NODES];
     lc_node_state states[NODES];
     memset(out, 0, sizeof *out);

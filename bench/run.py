@@ -23,6 +23,13 @@ The firmware and the hub:
 - the hub's motion_capture (bench/hub_bench.py): capture throughput as a
   ratio to the real-time need of 9 nodes at 100 Hz, and the latency from a
   sync interval written on a pty to its off-body frames.
+
+The accuracy study (thesis chapter 5):
+- the whole study end to end (5 subjects x 8 tests x 20 s: simulation,
+  bridge bytes, thesis method, analysis), wall time;
+- the analysis alone: optical frames per second of analyse_test on
+  pre-simulated runs (node orientations and ruler mapping computed
+  beforehand), and of analyse_run (bridge decode and thesis method included).
 """
 
 from __future__ import annotations
@@ -150,6 +157,46 @@ def hub(build: Path, quick: bool) -> dict:
             "latency": hub_bench.latency(binary, 50 if quick else 300)}
 
 
+def accuracy_study(quick: bool) -> dict:
+    """Wall time of the whole study; frames/s of the analysis on pre-simulated runs."""
+    from loomcap import accuracy
+    from loomcap.garment import GarmentParams, VirtualGarment
+    from loomcap.motion import default_subjects, thesis_test
+
+    subjects, tests, duration = (1, 2, 20.0) if quick else (5, 8, 20.0)
+    started = time.perf_counter()
+    study = accuracy.run_study(subjects, range(1, tests + 1), seed=2011, duration_s=duration, progress=False)
+    wall = time.perf_counter() - started
+    # pre-simulated runs of SubjectA (tests 1, 3, 8: arm still, left bend, right bend), seeded as run_study
+    subject = default_subjects()[0]
+    skeleton = subject.skeleton()
+    garment = VirtualGarment(skeleton, None, GarmentParams(),
+                             seed=int(np.random.SeedSequence([2011, subject.seed]).generate_state(1)[0]))
+    runs = []
+    for test in ((1,) if quick else (1, 3, 8)):
+        motion = thesis_test(test, skeleton, subject_seed=subject.seed, duration=duration,
+                             rng=np.random.default_rng(np.random.SeedSequence([2011, subject.seed, test])))
+        runs.append(garment.run(motion, trial=test))
+    inputs = [(accuracy.node_orientations_from_run(run), run.optical, accuracy.ruler_mapping_from_capture(run.ruler))
+              for run in runs]
+    frames = sum(run.optical.frame_count for run in runs)
+    repeats = 1 if quick else 3
+
+    def analyse() -> None:
+        for orientations, optical, mapping in inputs:
+            accuracy.analyse_test(orientations, optical, mapping, keep_series=False)
+
+    def analyse_runs() -> None:
+        for run in runs:
+            accuracy.analyse_run(run, keep_series=False)
+
+    return {"subjects": subjects, "tests": tests, "duration_s": duration, "study_wall_s": wall,
+            "study_tests_per_s": subjects * tests / wall, "flagged": int(study.flagged.sum()),
+            "analysis_runs": len(runs), "analysis_frames": frames, "optical_rate_hz": float(runs[0].optical.rate_hz),
+            "analyse_test_frames_per_s": best_rate(analyse, frames, repeats),
+            "analyse_run_frames_per_s": best_rate(analyse_runs, frames, repeats)}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--build", type=Path, default=Path("build/c"), help="CMake build directory")
@@ -161,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     results["activity"] = activity_bench.day(1.0 if args.quick else 24.0, 100.0)
     results["firmware"] = firmware(args.build, args.quick)
     results["hub"] = hub(args.build, args.quick)
+    results["accuracy_study"] = accuracy_study(args.quick)
     if args.json:
         print(json.dumps(results, indent=2))
         return 0
@@ -213,6 +261,13 @@ def main(argv: list[str] | None = None) -> int:
           f"{lat['first_frame_median_ms']:.3f} ms, last frame median {lat['last_frame_median_ms']:.3f} ms, "
           f"p99 {lat['last_frame_p99_ms']:.3f} ms, max {lat['last_frame_max_ms']:.3f} ms "
           f"(sync period {lat['sync_period_ms']:.0f} ms)")
+    st = results["accuracy_study"]
+    print(f"Accuracy study: {st['subjects']} subjects x {st['tests']} tests x {st['duration_s']:g} s end to end "
+          f"(simulation, bridge bytes, thesis method, analysis): {st['study_wall_s']:.1f} s wall, "
+          f"{st['study_tests_per_s']:.2f} tests/s")
+    print(f"  analysis alone, {st['analysis_runs']} pre-simulated runs ({st['analysis_frames']} optical frames at "
+          f"{st['optical_rate_hz']:g} Hz): analyse_test {st['analyse_test_frames_per_s']:.0f} frames/s, "
+          f"analyse_run (with bridge decode and thesis method) {st['analyse_run_frames_per_s']:.0f} frames/s")
     return 0
 
 

@@ -1,6 +1,6 @@
 /*
- * lc_onbody_decode (v1 full, v1 half, v2): status against an independent
- * reading of docs/protocol.md sections 1-2, a zeroed packet on failure, and
+ * lc_onbody_decode (v1 full, v1 half, v2, v3): status against an independent
+ * reading of docs/protocol.md sections 1-2 and 8, a zeroed packet on failure, and
  * for an accepted packet fields in their legal ranges and a re-encoding that
  * is byte for byte the input (the layouts have no free bits).
  */
@@ -20,6 +20,8 @@ static int same_packet(const lc_onbody_packet *a, const lc_onbody_packet *b)
             return 0;
     for (int i = 0; i < 4; i++)
         if (a->quaternion[i] != b->quaternion[i]) return 0;
+    for (int i = 0; i < 3; i++)
+        if (a->magnetometer[i] != b->magnetometer[i]) return 0;
     return 1;
 }
 
@@ -36,7 +38,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     lc_status status = lc_onbody_decode(data, size, &packet);
 
     if (size != LC_ONBODY_V1_FULL_SIZE && size != LC_ONBODY_V1_HALF_SIZE &&
-        size != LC_ONBODY_V2_SIZE) {
+        size != LC_ONBODY_V2_SIZE && size != LC_ONBODY_V3_SIZE) {
         FUZZ_CHECK(status == LC_ERR_LENGTH);
     } else {
         FUZZ_CHECK(status == LC_OK || status == LC_ERR_RESERVED || status == LC_ERR_RANGE ||
@@ -52,13 +54,20 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 
     /* Independent legality from the raw bytes. */
     int legal = 0;
-    if (size == LC_ONBODY_V1_FULL_SIZE || size == LC_ONBODY_V1_HALF_SIZE) {
+    if (size == LC_ONBODY_V1_FULL_SIZE || size == LC_ONBODY_V1_HALF_SIZE ||
+        size == LC_ONBODY_V3_SIZE) {
         legal = data[0] >= LC_NODE_ID_MIN && data[0] <= LC_NODE_ID_MAX && (data[4] & 0xC0u) == 0;
         for (int i = 0; i < 3; i++) {
             int16_t a = be_i16(data + 5 + 2 * i);
             legal = legal && a >= LC_ACCEL_COUNT_MIN && a <= LC_ACCEL_COUNT_MAX;
         }
-        if (size == LC_ONBODY_V1_FULL_SIZE) {
+        if (size == LC_ONBODY_V3_SIZE) {
+            for (int i = 0; i < 3; i++) {
+                int16_t m = be_i16(data + 17 + 2 * i);
+                legal = legal && m >= -2000 && m <= 2000;
+            }
+        }
+        if (size == LC_ONBODY_V1_FULL_SIZE || size == LC_ONBODY_V3_SIZE) {
             uint16_t heading = fuzz_be16(data + 11);
             int16_t pitch = be_i16(data + 13), roll = be_i16(data + 15);
             legal = legal && heading <= LC_HEADING_MAX && pitch >= -LC_PITCH_LIMIT &&
@@ -94,8 +103,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     FUZZ_CHECK(same_packet(&packet, &unpacked));
     FUZZ_CHECK(lc_onbody_size(packet.kind) == size);
     for (int i = 0; i < 3; i++) FUZZ_CHECK(packet.gyroscope[i] <= LC_GYRO_COUNT_MAX);
-    if (packet.kind != LC_ONBODY_V1_FULL)
+    if (packet.kind != LC_ONBODY_V1_FULL && packet.kind != LC_ONBODY_V3)
         FUZZ_CHECK(packet.heading == 0 && packet.pitch == 0 && packet.roll == 0);
+    if (packet.kind != LC_ONBODY_V3)
+        for (int i = 0; i < 3; i++) FUZZ_CHECK(packet.magnetometer[i] == 0);
     if (packet.kind == LC_ONBODY_V2)
         for (int i = 0; i < 3; i++) FUZZ_CHECK(packet.gyroscope[i] == 0);
     else
@@ -110,8 +121,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     lc_node_scales scales = lc_node_scales_default();
     lc_imu_sample sample;
     FUZZ_CHECK(lc_onbody_to_si(&packet, &scales, &sample) == LC_OK);
-    FUZZ_CHECK(sample.has_compass == (packet.kind == LC_ONBODY_V1_FULL));
+    FUZZ_CHECK(sample.has_compass == (packet.kind == LC_ONBODY_V1_FULL || packet.kind == LC_ONBODY_V3));
     FUZZ_CHECK(sample.has_quaternion == (packet.kind == LC_ONBODY_V2));
+    FUZZ_CHECK(sample.has_magnetometer == (packet.kind == LC_ONBODY_V3));
+    if (sample.has_magnetometer)
+        for (int i = 0; i < 3; i++) FUZZ_CHECK(fabs(sample.magnetometer[i]) <= 200.0);
     if (sample.has_compass) FUZZ_CHECK(sample.heading >= 0.0 && sample.heading < 6.283185307179586);
     return 0;
 }

@@ -9,7 +9,7 @@
 static int kind_length_legal(uint8_t kind, size_t length, lc_status *status)
 {
     switch (kind) {
-    case 1: *status = (length == 11 || length == 15 || length == 17) ? LC_OK : LC_ERR_LENGTH; break;
+    case 1: *status = (length == 11 || length == 15 || length == 17 || length == 23) ? LC_OK : LC_ERR_LENGTH; break;
     case 2: *status = length == 2 ? LC_OK : LC_ERR_LENGTH; break;
     case 3:
     case 4: *status = length >= 1 ? LC_OK : LC_ERR_LENGTH; break;

@@ -52,7 +52,7 @@ def main():
     corpus = {name: [] for name in (
         "onbody", "sync", "bridge_frame", "bridge_stream", "offbody_v1", "offbody_v2",
         "offbody_stream", "rawlog_header", "rawlog_record", "rawlog_stream")}
-    corpus["onbody"] = of("onbody_v1_full", "onbody_v1_half", "onbody_v2", "onbody_reject")
+    corpus["onbody"] = of("onbody_v1_full", "onbody_v1_half", "onbody_v2", "onbody_v3", "onbody_reject")
     corpus["sync"] = of("sync", "sync_reject")
     corpus["bridge_frame"] = of("bridge_frame", "bridge_reject")
     corpus["offbody_v1"] = of("offbody_v1") + of("offbody_reject", version="1")

@@ -8,7 +8,7 @@ if(LOOMCAP_PYTHON)
   return()
 endif()
 
-add_library(loomcap_hub_logic STATIC src/hub_config.c src/hub_presence.c src/hub_splitter.c)
+add_library(loomcap_hub_logic STATIC src/hub_config.c src/hub_faults.c src/hub_presence.c src/hub_splitter.c)
 target_include_directories(loomcap_hub_logic PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(loomcap_hub_logic PUBLIC loomcap_core)
 target_compile_options(loomcap_hub_logic PRIVATE ${LOOMCAP_WARNINGS})

@@ -40,6 +40,7 @@ size_t lc_onbody_size(lc_onbody_kind kind)
     case LC_ONBODY_V1_FULL: return LC_ONBODY_V1_FULL_SIZE;
     case LC_ONBODY_V1_HALF: return LC_ONBODY_V1_HALF_SIZE;
     case LC_ONBODY_V2: return LC_ONBODY_V2_SIZE;
+    case LC_ONBODY_V3: return LC_ONBODY_V3_SIZE;
     }
     return 0;
 }
@@ -51,6 +52,7 @@ lc_status lc_onbody_kind_from_size(size_t length, lc_onbody_kind *kind)
     case LC_ONBODY_V1_FULL_SIZE: *kind = LC_ONBODY_V1_FULL; return LC_OK;
     case LC_ONBODY_V1_HALF_SIZE: *kind = LC_ONBODY_V1_HALF; return LC_OK;
     case LC_ONBODY_V2_SIZE: *kind = LC_ONBODY_V2; return LC_OK;
+    case LC_ONBODY_V3_SIZE: *kind = LC_ONBODY_V3; return LC_OK;
     default: return LC_ERR_LENGTH;
     }
 }
@@ -63,6 +65,8 @@ static bool id_is_legal(unsigned id)
 static const char *const gyroscope_names[3] = {"gyroscope[0]", "gyroscope[1]", "gyroscope[2]"};
 static const char *const accelerometer_names[3] = {"accelerometer[0]", "accelerometer[1]",
                                                    "accelerometer[2]"};
+static const char *const magnetometer_names[3] = {"magnetometer[0]", "magnetometer[1]",
+                                                  "magnetometer[2]"};
 static const char *const quaternion_names[4] = {"quaternion[0]", "quaternion[1]", "quaternion[2]",
                                                 "quaternion[3]"};
 
@@ -94,12 +98,19 @@ lc_onbody_problem lc_onbody_diagnose(const lc_onbody_packet *packet)
     for (int i = 0; i < 3; i++)
         if (packet->gyroscope[i] > LC_GYRO_COUNT_MAX)
             return problem(LC_ERR_RANGE, gyroscope_names[i], packet->gyroscope[i]);
-    if (packet->kind == LC_ONBODY_V1_FULL) {
+    if (packet->kind == LC_ONBODY_V1_FULL || packet->kind == LC_ONBODY_V3) {
         if (packet->heading > LC_HEADING_MAX) return problem(LC_ERR_RANGE, "heading", packet->heading);
         if (packet->pitch < -LC_PITCH_LIMIT || packet->pitch > LC_PITCH_LIMIT)
             return problem(LC_ERR_RANGE, "pitch", packet->pitch);
         if (packet->roll < -LC_ROLL_LIMIT || packet->roll > LC_ROLL_LIMIT)
             return problem(LC_ERR_RANGE, "roll", packet->roll);
+    }
+    if (packet->kind == LC_ONBODY_V3) {
+        for (int i = 0; i < 3; i++) {
+            int16_t m = packet->magnetometer[i];
+            if (m < -LC_MAGNETOMETER_COUNT_LIMIT || m > LC_MAGNETOMETER_COUNT_LIMIT)
+                return problem(LC_ERR_RANGE, magnetometer_names[i], m);
+        }
     }
     return problem(LC_OK, NULL, 0);
 }
@@ -129,11 +140,13 @@ lc_status lc_onbody_encode(const lc_onbody_packet *packet, uint8_t *out, size_t 
         out[3] = (uint8_t)(g[2] & 0xFFu);
         out[4] = (uint8_t)(((g[0] >> 8) << 4) | ((g[1] >> 8) << 2) | (g[2] >> 8));
         for (int i = 0; i < 3; i++) write_i16(out + 5 + 2 * i, packet->accelerometer[i]);
-        if (packet->kind == LC_ONBODY_V1_FULL) {
+        if (packet->kind == LC_ONBODY_V1_FULL || packet->kind == LC_ONBODY_V3) {
             write_u16(out + 11, packet->heading);
             write_i16(out + 13, packet->pitch);
             write_i16(out + 15, packet->roll);
         }
+        if (packet->kind == LC_ONBODY_V3)
+            for (int i = 0; i < 3; i++) write_i16(out + 17 + 2 * i, packet->magnetometer[i]);
     }
     *written = size;
     return LC_OK;
@@ -159,11 +172,13 @@ lc_status lc_onbody_unpack(const uint8_t *data, size_t length, lc_onbody_packet 
     packet->gyroscope[1] = (uint16_t)(data[2] | ((g >> 2) & 3u) << 8);
     packet->gyroscope[2] = (uint16_t)(data[3] | (g & 3u) << 8);
     for (int i = 0; i < 3; i++) packet->accelerometer[i] = read_i16(data + 5 + 2 * i);
-    if (kind == LC_ONBODY_V1_FULL) {
+    if (kind == LC_ONBODY_V1_FULL || kind == LC_ONBODY_V3) {
         packet->heading = read_u16(data + 11);
         packet->pitch = read_i16(data + 13);
         packet->roll = read_i16(data + 15);
     }
+    if (kind == LC_ONBODY_V3)
+        for (int i = 0; i < 3; i++) packet->magnetometer[i] = read_i16(data + 17 + 2 * i);
     return LC_OK;
 }
 
@@ -275,10 +290,12 @@ lc_status lc_node_scales_validate(const lc_node_scales *scales)
 static void sample_clear(lc_imu_sample *sample)
 {
     const double nan = (double)NAN;
-    for (int i = 0; i < 3; i++) sample->accelerometer[i] = sample->gyroscope[i] = nan;
+    for (int i = 0; i < 3; i++)
+        sample->accelerometer[i] = sample->gyroscope[i] = sample->magnetometer[i] = nan;
     sample->heading = sample->pitch = sample->roll = nan;
     for (int i = 0; i < 4; i++) sample->quaternion[i] = nan;
     sample->has_gyroscope = sample->has_compass = sample->has_quaternion = false;
+    sample->has_magnetometer = false;
 }
 
 lc_status lc_onbody_to_si(const lc_onbody_packet *packet, const lc_node_scales *scales,
@@ -304,7 +321,12 @@ lc_status lc_onbody_to_si(const lc_onbody_packet *packet, const lc_node_scales *
         sample->gyroscope[i] =
             ((double)packet->gyroscope[i] - scales->gyroscope_zero[i]) * scales->gyroscope_scale[i];
     sample->has_gyroscope = true;
-    if (packet->kind == LC_ONBODY_V1_FULL) {
+    if (packet->kind == LC_ONBODY_V3) {
+        for (int i = 0; i < 3; i++)
+            sample->magnetometer[i] = (double)packet->magnetometer[i] * LC_MAGNETOMETER_UT_PER_COUNT;
+        sample->has_magnetometer = true;
+    }
+    if (packet->kind == LC_ONBODY_V1_FULL || packet->kind == LC_ONBODY_V3) {
         unsigned heading = packet->heading % (unsigned)LC_HEADING_MAX; /* 3600 is 0 */
         sample->heading = (double)heading * TENTH_DEGREE_RAD;
         sample->pitch = (double)packet->pitch * TENTH_DEGREE_RAD;
@@ -341,9 +363,10 @@ lc_status lc_onbody_from_si(const lc_imu_sample *sample, uint8_t id, lc_onbody_k
     lc_status status = lc_node_scales_validate(scales);
     if (status != LC_OK) return status;
     if (!id_is_legal(id)) return LC_ERR_RANGE;
+    bool compass_kind = kind == LC_ONBODY_V1_FULL || kind == LC_ONBODY_V3;
     if (kind == LC_ONBODY_V2 ? !sample->has_quaternion
-                             : !sample->has_gyroscope ||
-                                   (kind == LC_ONBODY_V1_FULL && !sample->has_compass))
+                             : !sample->has_gyroscope || (compass_kind && !sample->has_compass) ||
+                                   (kind == LC_ONBODY_V3 && !sample->has_magnetometer))
         return LC_ERR_ARGUMENT;
 
     lc_onbody_packet p;
@@ -369,7 +392,16 @@ lc_status lc_onbody_from_si(const lc_imu_sample *sample, uint8_t id, lc_onbody_k
             if (status != LC_OK) return status;
             p.gyroscope[i] = (uint16_t)v;
         }
-        if (kind == LC_ONBODY_V1_FULL) {
+        if (kind == LC_ONBODY_V3) {
+            for (int i = 0; i < 3; i++) {
+                status = quantise(sample->magnetometer[i] / LC_MAGNETOMETER_UT_PER_COUNT,
+                                  -LC_MAGNETOMETER_COUNT_LIMIT, LC_MAGNETOMETER_COUNT_LIMIT,
+                                  saturate, &v);
+                if (status != LC_OK) return status;
+                p.magnetometer[i] = (int16_t)v;
+            }
+        }
+        if (compass_kind) {
             if (!isfinite(sample->heading)) return LC_ERR_RANGE;
             /* Wrap in radians first so that huge angles keep their precision. */
             double turn = 2.0 * 3.14159265358979323846;

@@ -79,7 +79,7 @@ lc_status lc_rawlog_check_kind_length(uint8_t kind, size_t length)
     switch (kind) {
     case LC_RAWLOG_ONBODY_PACKET:
         return (length == LC_ONBODY_V1_FULL_SIZE || length == LC_ONBODY_V1_HALF_SIZE ||
-                length == LC_ONBODY_V2_SIZE)
+                length == LC_ONBODY_V2_SIZE || length == LC_ONBODY_V3_SIZE)
                    ? LC_OK
                    : LC_ERR_LENGTH;
     case LC_RAWLOG_SYNC:

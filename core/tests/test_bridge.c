@@ -90,6 +90,8 @@ static int records_equal(const lc_bus_record *a, const lc_bus_record *b)
         if (p->gyroscope[i] != q->gyroscope[i] || p->accelerometer[i] != q->accelerometer[i]) return 0;
     for (int i = 0; i < 4; i++)
         if (p->quaternion[i] != q->quaternion[i]) return 0;
+    for (int i = 0; i < 3; i++)
+        if (p->magnetometer[i] != q->magnetometer[i]) return 0;
     return 1;
 }
 
@@ -146,7 +148,8 @@ static lc_onbody_packet random_packet(void)
 {
     lc_onbody_packet p;
     memset(&p, 0, sizeof p);
-    p.kind = (lc_onbody_kind)lc_test_random_range(1, 3);
+    long pick = lc_test_random_range(1, 4);
+    p.kind = pick == 4 ? LC_ONBODY_V3 : (lc_onbody_kind)pick;
     p.id = (uint8_t)lc_test_random_range(LC_NODE_ID_MIN, LC_NODE_ID_MAX);
     for (int i = 0; i < 3; i++) p.accelerometer[i] = (int16_t)lc_test_random_range(-4096, 4095);
     if (p.kind == LC_ONBODY_V2) {
@@ -155,11 +158,13 @@ static lc_onbody_packet random_packet(void)
         memcpy(p.quaternion, unit[lc_test_random() % 4], sizeof p.quaternion);
     } else {
         for (int i = 0; i < 3; i++) p.gyroscope[i] = (uint16_t)lc_test_random_range(0, 1023);
-        if (p.kind == LC_ONBODY_V1_FULL) {
+        if (p.kind == LC_ONBODY_V1_FULL || p.kind == LC_ONBODY_V3) {
             p.heading = (uint16_t)lc_test_random_range(0, 3600);
             p.pitch = (int16_t)lc_test_random_range(-900, 900);
             p.roll = (int16_t)lc_test_random_range(-1800, 1800);
         }
+        if (p.kind == LC_ONBODY_V3)
+            for (int i = 0; i < 3; i++) p.magnetometer[i] = (int16_t)lc_test_random_range(-2000, 2000);
     }
     return p;
 }
@@ -452,7 +457,7 @@ static size_t build_stream(uint8_t *stream, expectation *e)
         } else if (choice < 81) { /* a length that fits no packet */
             uint8_t data[LC_BRIDGE_MAX_DATA];
             size_t len = (size_t)lc_test_random_range(0, LC_BRIDGE_MAX_DATA);
-            if (len == 11 || len == 15 || len == 17) len = 12;
+            if (len == 11 || len == 15 || len == 17 || len == 23) len = 12;
             for (size_t i = 0; i < len; i++) data[i] = (uint8_t)lc_test_random();
             n = reference_frame(0x10, data, len, frame);
             at = append(stream, at, frame, n);

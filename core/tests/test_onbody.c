@@ -57,11 +57,13 @@ static size_t reference_pack(const lc_onbody_packet *p, uint8_t *out)
         for (int i = 0; i < 3; i++) put_bits(&w, p->gyroscope[i] / 256u, 2);
     }
     for (int i = 0; i < 3; i++) put_bits(&w, (uint32_t)(p->accelerometer[i] + 65536) % 65536u, 16);
-    if (p->kind == LC_ONBODY_V1_FULL) {
+    if (p->kind == LC_ONBODY_V1_FULL || p->kind == LC_ONBODY_V3) {
         put_bits(&w, p->heading, 16);
         put_bits(&w, (uint32_t)(p->pitch + 65536) % 65536u, 16);
         put_bits(&w, (uint32_t)(p->roll + 65536) % 65536u, 16);
     }
+    if (p->kind == LC_ONBODY_V3)
+        for (int i = 0; i < 3; i++) put_bits(&w, (uint32_t)(p->magnetometer[i] + 65536) % 65536u, 16);
     memcpy(out, w.bytes, w.bit / 8);
     return w.bit / 8;
 }
@@ -74,6 +76,8 @@ static int packets_equal(const lc_onbody_packet *a, const lc_onbody_packet *b)
             return 0;
     for (int i = 0; i < 4; i++)
         if (a->quaternion[i] != b->quaternion[i]) return 0;
+    for (int i = 0; i < 3; i++)
+        if (a->magnetometer[i] != b->magnetometer[i]) return 0;
     return a->heading == b->heading && a->pitch == b->pitch && a->roll == b->roll;
 }
 
@@ -113,10 +117,15 @@ static void fill_from_golden(const golden_vector *v, lc_onbody_packet *p, lc_onb
     p->gyroscope[0] = (uint16_t)field(v, "gx");
     p->gyroscope[1] = (uint16_t)field(v, "gy");
     p->gyroscope[2] = (uint16_t)field(v, "gz");
-    if (kind == LC_ONBODY_V1_FULL) {
+    if (kind == LC_ONBODY_V1_FULL || kind == LC_ONBODY_V3) {
         p->heading = (uint16_t)field(v, "heading");
         p->pitch = (int16_t)field(v, "pitch");
         p->roll = (int16_t)field(v, "roll");
+    }
+    if (kind == LC_ONBODY_V3) {
+        p->magnetometer[0] = (int16_t)field(v, "mx");
+        p->magnetometer[1] = (int16_t)field(v, "my");
+        p->magnetometer[2] = (int16_t)field(v, "mz");
     }
 }
 
@@ -182,9 +191,9 @@ static void visit_sync_reject(const golden_vector *v, void *context)
 
 static void test_golden(const char *path)
 {
-    lc_onbody_kind kinds[3] = {LC_ONBODY_V1_FULL, LC_ONBODY_V1_HALF, LC_ONBODY_V2};
-    const char *names[3] = {"onbody_v1_full", "onbody_v1_half", "onbody_v2"};
-    for (int k = 0; k < 3; k++) {
+    lc_onbody_kind kinds[4] = {LC_ONBODY_V1_FULL, LC_ONBODY_V1_HALF, LC_ONBODY_V2, LC_ONBODY_V3};
+    const char *names[4] = {"onbody_v1_full", "onbody_v1_half", "onbody_v2", "onbody_v3"};
+    for (int k = 0; k < 4; k++) {
         int n = golden_for_each(path, names[k], visit_packet, &kinds[k]);
         CHECK(n >= 3);
     }
@@ -417,7 +426,8 @@ static lc_onbody_packet random_packet(void)
 {
     lc_onbody_packet p;
     memset(&p, 0, sizeof p);
-    p.kind = (lc_onbody_kind)lc_test_random_range(1, 3);
+    long pick = lc_test_random_range(1, 4);
+    p.kind = pick == 4 ? LC_ONBODY_V3 : (lc_onbody_kind)pick;
     p.id = (uint8_t)lc_test_random_range(LC_NODE_ID_MIN, LC_NODE_ID_MAX);
     for (int i = 0; i < 3; i++) p.accelerometer[i] = (int16_t)lc_test_random_range(-4096, 4095);
     if (p.kind == LC_ONBODY_V2) {
@@ -427,11 +437,13 @@ static lc_onbody_packet random_packet(void)
         CHECK_EQ_INT(s, LC_OK);
     } else {
         for (int i = 0; i < 3; i++) p.gyroscope[i] = (uint16_t)lc_test_random_range(0, 1023);
-        if (p.kind == LC_ONBODY_V1_FULL) {
+        if (p.kind == LC_ONBODY_V1_FULL || p.kind == LC_ONBODY_V3) {
             p.heading = (uint16_t)lc_test_random_range(0, 3600);
             p.pitch = (int16_t)lc_test_random_range(-900, 900);
             p.roll = (int16_t)lc_test_random_range(-1800, 1800);
         }
+        if (p.kind == LC_ONBODY_V3)
+            for (int i = 0; i < 3; i++) p.magnetometer[i] = (int16_t)lc_test_random_range(-2000, 2000);
     }
     return p;
 }
@@ -449,7 +461,7 @@ static void test_random_and_corrupted(void)
         if (iteration < 200) {
             memset(bytes + n, 0, 8);
             for (size_t len = 0; len <= n + 8; len++) {
-                int legal = len == 11 || len == 15 || len == 17;
+                int legal = len == 11 || len == 15 || len == 17 || len == 23;
                 if (!legal) CHECK_EQ_INT(lc_onbody_decode(bytes, len, &back), LC_ERR_LENGTH);
             }
         }
@@ -838,6 +850,81 @@ static void test_diagnose(void)
     CHECK_EQ_INT(lc_onbody_unpack(bytes, 10, &raw), LC_ERR_LENGTH);
 }
 
+/* ---- Version 3: raw magnetometer (docs/protocol.md section 8) -------------- */
+
+static void test_v3(void)
+{
+    lc_node_scales s = lc_node_scales_default();
+    lc_onbody_packet p = base_packet(LC_ONBODY_V3);
+    p.gyroscope[0] = 382;
+    p.accelerometer[2] = 256;
+    p.heading = 1234;
+    p.magnetometer[0] = 223;
+    p.magnetometer[1] = -2000;
+    p.magnetometer[2] = 2000;
+    CHECK_EQ_INT(lc_onbody_size(LC_ONBODY_V3), 23);
+    lc_onbody_kind kind;
+    CHECK_EQ_INT(lc_onbody_kind_from_size(23, &kind), LC_OK);
+    CHECK_EQ_INT(kind, LC_ONBODY_V3);
+    check_round_trip(&p);
+
+    /* The first 17 bytes are the v1 full packet of the same fields. */
+    uint8_t v3[LC_ONBODY_MAX_SIZE], v1[LC_ONBODY_MAX_SIZE];
+    size_t n3 = 0, n1 = 0;
+    CHECK_EQ_INT(lc_onbody_encode(&p, v3, sizeof v3, &n3), LC_OK);
+    lc_onbody_packet full = p;
+    full.kind = LC_ONBODY_V1_FULL;
+    CHECK_EQ_INT(lc_onbody_encode(&full, v1, sizeof v1, &n1), LC_OK);
+    CHECK_EQ_INT(n3, 23);
+    CHECK(memcmp(v3, v1, 17) == 0);
+    CHECK_EQ_INT(v3[17], 0x00);
+    CHECK_EQ_INT(v3[18], 0xDF);
+    CHECK_EQ_INT(v3[19], 0xF8); /* -2000 = 0xF830 */
+    CHECK_EQ_INT(v3[20], 0x30);
+
+    /* SI: 0.1 uT per count; the compass as v1 full. */
+    lc_imu_sample x;
+    CHECK_EQ_INT(lc_onbody_to_si(&p, &s, &x), LC_OK);
+    CHECK(x.has_gyroscope && x.has_compass && x.has_magnetometer && !x.has_quaternion);
+    CHECK_NEAR(x.magnetometer[0], 22.3, 1e-12);
+    CHECK_NEAR(x.magnetometer[1], -200.0, 1e-12);
+    CHECK_NEAR(x.magnetometer[2], 200.0, 1e-12);
+    CHECK_NEAR(x.heading, 123.4 * PI / 180.0, 1e-12);
+    /* Other kinds have no magnetometer. */
+    CHECK_EQ_INT(lc_onbody_to_si(&full, &s, &x), LC_OK);
+    CHECK(!x.has_magnetometer && isnan(x.magnetometer[0]) && isnan(x.magnetometer[2]));
+
+    /* Range: +-2000 legal, one beyond rejected with the field named. */
+    p.magnetometer[1] = -2001;
+    expect_encode(&p, LC_ERR_RANGE);
+    lc_onbody_problem problem = lc_onbody_diagnose(&p);
+    CHECK_EQ_INT(problem.status, LC_ERR_RANGE);
+    CHECK(problem.field && strcmp(problem.field, "magnetometer[1]") == 0);
+    CHECK_EQ_INT(problem.value, -2001);
+    /* A v1 full packet ignores the magnetometer it does not carry. */
+    full.magnetometer[0] = 32767;
+    expect_encode(&full, LC_OK);
+
+    /* From SI: quantised at 0.1 uT, halves away from zero, saturating at +-2000. */
+    lc_imu_sample y;
+    CHECK_EQ_INT(lc_onbody_to_si(&full, &s, &y), LC_OK);
+    y.magnetometer[0] = 22.35;
+    y.magnetometer[1] = -0.05;
+    y.magnetometer[2] = 250.0;
+    y.has_magnetometer = true;
+    lc_onbody_packet q;
+    CHECK_EQ_INT(lc_onbody_from_si(&y, 0x30, LC_ONBODY_V3, &s, false, &q), LC_ERR_RANGE);
+    CHECK_EQ_INT(lc_onbody_from_si(&y, 0x30, LC_ONBODY_V3, &s, true, &q), LC_OK);
+    CHECK_EQ_INT(q.magnetometer[0], 224); /* 22.35 / 0.1 = 223.50000000000003 */
+    CHECK_EQ_INT(q.magnetometer[1], -1);
+    CHECK_EQ_INT(q.magnetometer[2], 2000);
+    y.magnetometer[1] = (double)NAN;
+    CHECK_EQ_INT(lc_onbody_from_si(&y, 0x30, LC_ONBODY_V3, &s, true, &q), LC_ERR_RANGE);
+    y.magnetometer[1] = 0.0;
+    y.has_magnetometer = false;
+    CHECK_EQ_INT(lc_onbody_from_si(&y, 0x30, LC_ONBODY_V3, &s, true, &q), LC_ERR_ARGUMENT);
+}
+
 int main(int argc, char **argv)
 {
     lc_test_seed(0x2545F491u);
@@ -854,5 +941,6 @@ int main(int argc, char **argv)
     test_to_si();
     test_from_si();
     test_diagnose();
+    test_v3();
     return lc_test_finish("test_onbody");
 }

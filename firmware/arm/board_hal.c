@@ -80,6 +80,15 @@ static lc_status stub_compass(void *context, lc_compass_reading *reading)
     return LC_OK;
 }
 
+static lc_status stub_magnetometer(void *context, int16_t counts[3])
+{
+    (void)context;
+    counts[0] = 200; /* 20 uT north, 45 uT down: a level node facing north */
+    counts[1] = 0;
+    counts[2] = 450;
+    return LC_OK;
+}
+
 static lc_i2c_result stub_write(void *context, uint8_t address, const uint8_t *data, size_t length)
 {
     (void)context;
@@ -102,7 +111,7 @@ static uint64_t board_clock_us(void *context)
 
 static const lc_node_hal hal = {&board,         stub_init,      stub_init,  stub_accelerometer,
                                 stub_gyroscope, stub_compass,   stub_write, stub_mode,
-                                board_clock_us};
+                                board_clock_us, stub_magnetometer};
 
 const lc_node_hal *board_hal(void) { return &hal; }
 

@@ -57,6 +57,8 @@ lc_bussim_config lc_bussim_default_config(void)
     config.max_write_attempts = 3;
     config.scales = lc_node_scales_default();
     config.thesis = lc_thesis_default_settings();
+    config.filter = LC_NODE_FILTER_THESIS;
+    config.fusion = lc_fusion_default_params();
     config.bridge_acknowledges = true;
     return config;
 }
@@ -114,6 +116,9 @@ lc_status lc_bussim_validate(const lc_bussim_config *config)
         settings.sync_rate_hz = config->sync_rate_hz;
         settings.scales = config->scales;
         settings.thesis = config->thesis;
+        settings.filter = config->filter;
+        settings.fusion = config->fusion;
+        settings.declination_rad = config->declination_rad;
         status = lc_node_settings_validate(&settings);
         if (status != LC_OK) return status;
         uint8_t id = config->node_ids[i];
@@ -123,6 +128,9 @@ lc_status lc_bussim_validate(const lc_bussim_config *config)
     if (config->sample_count == 0) return LC_OK;
     if (!config->gyroscope || !config->accelerometer || !config->compass || !config->new_reading)
         return LC_ERR_ARGUMENT;
+    bool magnetometer = config->version == LC_NODE_PACKET_V3 ||
+                        (config->version == LC_NODE_PACKET_V2 && config->filter == LC_NODE_FILTER_FUSION);
+    if (magnetometer && !config->magnetometer) return LC_ERR_ARGUMENT;
     size_t rows = config->sample_count * config->node_count;
     for (size_t r = 0; r < rows; r++) {
         for (size_t axis = 0; axis < 3; axis++) {
@@ -134,6 +142,11 @@ lc_status lc_bussim_validate(const lc_bussim_config *config)
         if (c[0] < 0 || c[0] > LC_HEADING_MAX) return LC_ERR_RANGE;
         if (c[1] < -LC_PITCH_LIMIT || c[1] > LC_PITCH_LIMIT) return LC_ERR_RANGE;
         if (c[2] < -LC_ROLL_LIMIT || c[2] > LC_ROLL_LIMIT) return LC_ERR_RANGE;
+        if (config->magnetometer)
+            for (size_t axis = 0; axis < 3; axis++) {
+                int16_t m = config->magnetometer[3 * r + axis];
+                if (m < -LC_MAGNETOMETER_COUNT_LIMIT || m > LC_MAGNETOMETER_COUNT_LIMIT) return LC_ERR_RANGE;
+            }
     }
     return LC_OK;
 }
@@ -200,6 +213,17 @@ static lc_status sim_read_compass(void *context, lc_compass_reading *reading)
     reading->pitch = src[1];
     reading->roll = src[2];
     reading->is_new = config->new_reading[row] != 0;
+    return LC_OK;
+}
+
+static lc_status sim_read_magnetometer(void *context, int16_t counts[3])
+{
+    const lc_bussim_config *config = sim_of(context)->config;
+    if (!config->magnetometer) return LC_ERR_ARGUMENT;
+    const int16_t *src = &config->magnetometer[3 * sim_row(context)];
+    counts[0] = src[0];
+    counts[1] = src[1];
+    counts[2] = src[2];
     return LC_OK;
 }
 
@@ -340,12 +364,15 @@ lc_status lc_bussim_run(const lc_bussim_config *config, lc_bussim_node *nodes, u
         node->settings.sync_rate_hz = config->sync_rate_hz;
         node->settings.scales = config->scales;
         node->settings.thesis = config->thesis;
+        node->settings.filter = config->filter;
+        node->settings.fusion = config->fusion;
+        node->settings.declination_rad = config->declination_rad;
         node->run = &run;
         node->index = i;
         node->poll_time_s = never;
         lc_node_hal hal = {node,           sim_init_ok,    sim_init_ok,  sim_read_accelerometer,
                            sim_read_gyroscope, sim_read_compass, sim_node_write, sim_set_mode,
-                           sim_node_clock};
+                           sim_node_clock, sim_read_magnetometer};
         node->hal = hal;
         status = lc_node_init(&node->settings, &node->state, &node->hal);
         if (status != LC_OK) return status;
@@ -354,7 +381,7 @@ lc_status lc_bussim_run(const lc_bussim_config *config, lc_bussim_node *nodes, u
     run.timer_settings.rate_hz = config->sync_rate_hz;
     run.timer_settings.first_sequence = config->first_sequence;
     lc_node_hal timer_hal = {&run, NULL, NULL, NULL, NULL, NULL, sim_timer_write, sim_set_mode,
-                             sim_timer_clock};
+                             sim_timer_clock, NULL};
     run.timer_hal = timer_hal;
     status = lc_sync_timer_init(&run.timer_settings, &run.timer, &run.timer_hal);
     if (status != LC_OK) return status;

@@ -89,6 +89,9 @@ typedef struct lc_bussim_config {
     uint8_t max_write_attempts; /**< per packet, see lc_node_settings */
     lc_node_scales scales;      /**< every node's scales (v2) */
     lc_thesis_settings thesis;  /**< every node's integration rule (v2) */
+    lc_node_filter filter;      /**< every node's v2 orientation method */
+    lc_fusion_params fusion;    /**< every node's fusion settings (v2 fusion) */
+    double declination_rad;     /**< every node's declination setting (v2 fusion), rad */
     double node_read_time_s;    /**< sync STOP to the node's bus request, s (>= 0) */
     bool bridge_acknowledges;   /**< false: the bridge NACKs its address (absent bridge) */
     size_t node_count;          /**< N >= 1 */
@@ -98,11 +101,14 @@ typedef struct lc_bussim_config {
     const int16_t *accelerometer;  /**< K x N x 3 ADXL345 counts, -4096..4095 */
     const int16_t *compass;        /**< K x N x 3 heading 0..3600, pitch +-900, roll +-1800, 0.1 deg */
     const uint8_t *new_reading;    /**< K x N, nonzero where the compass reading is new */
+    const int16_t *magnetometer;   /**< K x N x 3 raw magnetometer of the reading held, 0.1 uT counts,
+                                        -2000..2000; needed by v3 and the v2 fusion filter, else may be NULL */
 } lc_bussim_config;
 
 /** A config with the measured profile, 50 Hz, no drift, timer 0x0A,
- *  v1, delayed late packets, 3 write attempts, datasheet scales and no
- *  nodes or samples (the caller fills those in). */
+ *  v1, delayed late packets, 3 write attempts, datasheet scales, the thesis
+ *  filter for v2 (fusion defaults, declination 0) and no nodes or samples
+ *  (the caller fills those in). */
 lc_bussim_config lc_bussim_default_config(void);
 
 /** Per-node simulation storage, caller-owned (one per node); read

@@ -1,7 +1,7 @@
 /*
  * Tier 1 node state machine: see node.h. Packets are built and encoded by
  * the core's codecs (lc_onbody_encode, lc_onbody_to_si, lc_onbody_from_si)
- * and the v2 orientation by lc_thesis_update.
+ * and the v2 orientation by lc_thesis_update or lc_fusion_update.
  */
 #include "loomcap/node.h"
 
@@ -19,6 +19,9 @@ lc_node_settings lc_node_default_settings(uint8_t id)
     settings.sync_rate_hz = 50.0;
     settings.scales = lc_node_scales_default();
     settings.thesis = lc_thesis_default_settings();
+    settings.filter = LC_NODE_FILTER_THESIS;
+    settings.fusion = lc_fusion_default_params();
+    settings.declination_rad = 0.0;
     return settings;
 }
 
@@ -26,7 +29,14 @@ lc_status lc_node_settings_validate(const lc_node_settings *settings)
 {
     if (!settings) return LC_ERR_ARGUMENT;
     if (settings->id < LC_NODE_ID_MIN || settings->id > LC_NODE_ID_MAX) return LC_ERR_CONFIG;
-    if (settings->version != LC_NODE_PACKET_V1 && settings->version != LC_NODE_PACKET_V2)
+    if (settings->version != LC_NODE_PACKET_V1 && settings->version != LC_NODE_PACKET_V2 &&
+        settings->version != LC_NODE_PACKET_V3)
+        return LC_ERR_CONFIG;
+    if (settings->filter != LC_NODE_FILTER_THESIS && settings->filter != LC_NODE_FILTER_FUSION)
+        return LC_ERR_CONFIG;
+    if (settings->filter == LC_NODE_FILTER_FUSION && lc_fusion_check_params(&settings->fusion) != LC_OK)
+        return LC_ERR_CONFIG;
+    if (!isfinite(settings->declination_rad) || fabs(settings->declination_rad) > 3.14159265358979323846)
         return LC_ERR_CONFIG;
     if (settings->late_policy != LC_NODE_LATE_DELAY && settings->late_policy != LC_NODE_LATE_DROP)
         return LC_ERR_CONFIG;
@@ -37,6 +47,13 @@ lc_status lc_node_settings_validate(const lc_node_settings *settings)
         settings->thesis.integration != LC_THESIS_PLAIN_APPEND)
         return LC_ERR_CONFIG;
     return LC_OK;
+}
+
+/* Whether the node reads the raw magnetometer. */
+static bool node_needs_magnetometer(const lc_node_settings *settings)
+{
+    return settings->version == LC_NODE_PACKET_V3 ||
+           (settings->version == LC_NODE_PACKET_V2 && settings->filter == LC_NODE_FILTER_FUSION);
 }
 
 static bool node_hal_complete(const lc_node_hal *hal)
@@ -52,6 +69,7 @@ lc_status lc_node_init(const lc_node_settings *settings, lc_node_state *state,
     if (!settings || !state || !node_hal_complete(hal)) return LC_ERR_ARGUMENT;
     lc_status status = lc_node_settings_validate(settings);
     if (status != LC_OK) return status;
+    if (node_needs_magnetometer(settings) && !hal->read_magnetometer) return LC_ERR_ARGUMENT;
     memset(state, 0, sizeof *state);
     state->phase = LC_NODE_OFF;
     status = hal->init_accelerometer(hal->context);
@@ -59,6 +77,8 @@ lc_status lc_node_init(const lc_node_settings *settings, lc_node_state *state,
     status = hal->init_compass(hal->context);
     if (status != LC_OK) return status;
     status = lc_thesis_init(&state->thesis);
+    if (status != LC_OK) return status;
+    status = lc_fusion_init(&state->fusion);
     if (status != LC_OK) return status;
     state->orientation = lc_quat_identity();
     hal->i2c_set_mode(hal->context, LC_I2C_SLAVE);
@@ -111,10 +131,22 @@ static lc_status node_build_packet(const lc_node_settings *settings, lc_node_sta
     raw.heading = compass.heading;
     raw.pitch = compass.pitch;
     raw.roll = compass.roll;
+    /* The magnetometer of a new reading (or of the one held at the first pulse). */
+    if (node_needs_magnetometer(settings) && (compass.is_new || !state->has_magnetometer)) {
+        int16_t counts[3];
+        status = hal->read_magnetometer(hal->context, counts);
+        if (status != LC_OK) return status;
+        memcpy(state->magnetometer, counts, sizeof counts);
+        state->has_magnetometer = true;
+    }
+    memcpy(raw.magnetometer, state->magnetometer, sizeof raw.magnetometer);
 
     lc_onbody_packet packet = raw;
-    if (settings->version == LC_NODE_PACKET_V1) {
+    if (settings->version == LC_NODE_PACKET_V1 || settings->version == LC_NODE_PACKET_V3) {
+        if (settings->version == LC_NODE_PACKET_V3) packet.kind = LC_ONBODY_V3;
+        else memset(packet.magnetometer, 0, sizeof packet.magnetometer);
         if (!compass.is_new) {
+            memset(packet.magnetometer, 0, sizeof packet.magnetometer);
             packet.kind = LC_ONBODY_V1_HALF;
             packet.heading = 0;
             packet.pitch = 0;
@@ -124,14 +156,28 @@ static lc_status node_build_packet(const lc_node_settings *settings, lc_node_sta
         lc_imu_sample si;
         status = lc_onbody_to_si(&raw, &settings->scales, &si);
         if (status != LC_OK) return status;
-        double hpr[3] = {si.heading, si.pitch, si.roll};
-        /* Before the first new reading the node starts from the one held. */
-        bool use_compass = compass.is_new || !state->thesis.orientation_known;
         lc_thesis_state next = state->thesis;
+        lc_fusion_state next_fusion = state->fusion;
         lc_quat q;
-        status = lc_thesis_update(&settings->thesis, &next, si.gyroscope, use_compass ? hpr : NULL,
-                                  1.0 / settings->sync_rate_hz, &q);
-        if (status != LC_OK) return status;
+        if (settings->filter == LC_NODE_FILTER_FUSION) {
+            double field[3];
+            for (int i = 0; i < 3; i++)
+                field[i] = (double)state->magnetometer[i] * LC_MAGNETOMETER_UT_PER_COUNT;
+            lc_quat q_magnetic;
+            status = lc_fusion_update(&settings->fusion, &next_fusion, si.gyroscope, si.accelerometer, field,
+                                      1.0 / settings->sync_rate_hz, &q_magnetic);
+            if (status != LC_OK) return status;
+            double half = 0.5 * settings->declination_rad;
+            lc_quat turn = {cos(half), 0.0, 0.0, sin(half)};
+            q = lc_quat_normalize(lc_quat_multiply(turn, q_magnetic));
+        } else {
+            double hpr[3] = {si.heading, si.pitch, si.roll};
+            /* Before the first new reading the node starts from the one held. */
+            bool use_compass = compass.is_new || !state->thesis.orientation_known;
+            status = lc_thesis_update(&settings->thesis, &next, si.gyroscope, use_compass ? hpr : NULL,
+                                      1.0 / settings->sync_rate_hz, &q);
+            if (status != LC_OK) return status;
+        }
         si.quaternion[0] = q.w;
         si.quaternion[1] = q.x;
         si.quaternion[2] = q.y;
@@ -143,6 +189,7 @@ static lc_status node_build_packet(const lc_node_settings *settings, lc_node_sta
         /* The accelerometer goes out as read, not through a round trip to SI. */
         memcpy(packet.accelerometer, raw.accelerometer, sizeof packet.accelerometer);
         state->thesis = next;
+        state->fusion = next_fusion;
         state->orientation = q;
     }
     size_t written = 0;
@@ -195,6 +242,7 @@ static void node_handle_result(const lc_node_settings *settings, lc_node_state *
         c->sent++;
         if (state->packet_kind == LC_ONBODY_V1_FULL) c->full_packets++;
         else if (state->packet_kind == LC_ONBODY_V1_HALF) c->half_packets++;
+        else if (state->packet_kind == LC_ONBODY_V3) c->v3_packets++;
         else c->v2_packets++;
         if (state->packet_late) c->late++;
         uint64_t now = hal->clock_us(hal->context);

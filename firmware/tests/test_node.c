@@ -24,6 +24,8 @@ typedef struct mock_board {
     size_t write_length[MOCK_MAX_WRITES];
     lc_i2c_mode mode;
     int accel_inits, compass_inits;
+    int16_t magnetometer[3]; /* raw magnetometer, 0.1 uT counts */
+    int magnetometer_reads;
 } mock_board;
 
 static lc_status mock_init_accel(void *c) { ((mock_board *)c)->accel_inits++; return LC_OK; }
@@ -55,6 +57,13 @@ static lc_i2c_result mock_write(void *c, uint8_t address, const uint8_t *data, s
     if (b->script_position < b->script_length) return b->script[b->script_position++];
     return LC_I2C_DONE;
 }
+static lc_status mock_read_magnetometer(void *c, int16_t counts[3])
+{
+    mock_board *b = c;
+    memcpy(counts, b->magnetometer, 3 * sizeof counts[0]);
+    b->magnetometer_reads++;
+    return LC_OK;
+}
 static void mock_mode(void *c, lc_i2c_mode mode) { ((mock_board *)c)->mode = mode; }
 static uint64_t mock_clock(void *c) { return ((mock_board *)c)->now_us; }
 
@@ -62,7 +71,7 @@ static lc_node_hal mock_hal(mock_board *board)
 {
     lc_node_hal hal = {board,         mock_init_accel, mock_init_compass, mock_read_accel,
                        mock_read_gyro, mock_read_compass, mock_write,   mock_mode,
-                       mock_clock};
+                       mock_clock,    NULL};
     return hal;
 }
 
@@ -307,6 +316,121 @@ static void test_v2_quaternion(void)
     CHECK_EQ_INT(state.counters.v2_packets, 200);
 }
 
+/* Version 3: the raw magnetometer on a new compass reading (protocol.md section 8). */
+static void test_v3_packets(void)
+{
+    mock_board board;
+    memset(&board, 0, sizeof board);
+    lc_node_hal hal = mock_hal(&board);
+    lc_node_settings settings = lc_node_default_settings(0x21);
+    settings.version = LC_NODE_PACKET_V3;
+    lc_node_state state;
+    /* No magnetometer read in the HAL: refused. */
+    CHECK_EQ_INT(lc_node_init(&settings, &state, &hal), LC_ERR_ARGUMENT);
+    hal.read_magnetometer = mock_read_magnetometer;
+    CHECK_EQ_INT(lc_node_init(&settings, &state, &hal), LC_OK);
+    board.accelerometer[0] = -1;
+    board.accelerometer[1] = 256;
+    board.accelerometer[2] = -4096;
+    board.gyroscope[0] = 341;
+    board.gyroscope[1] = 682;
+    board.gyroscope[2] = 1023;
+    board.compass.heading = 3600;
+    board.compass.pitch = -900;
+    board.compass.roll = 1800;
+    board.magnetometer[0] = 200;
+    board.magnetometer[1] = -35;
+    board.magnetometer[2] = 450;
+    for (int pulse = 0; pulse < 10; pulse++) {
+        board.compass.is_new = pulse % 5 == 0;
+        uint8_t sync[2] = {0x15, (uint8_t)pulse};
+        board.writes = 0;
+        CHECK_EQ_INT(lc_node_on_sync(&settings, &state, &hal, sync, 2), LC_OK);
+        CHECK_EQ_INT(lc_node_poll(&settings, &state, &hal), LC_OK);
+        CHECK_EQ_INT(board.writes, 1);
+        if (board.compass.is_new) {
+            /* By hand: the v1 full vector of protocol.md section 1, then
+             * 200 = 00C8, -35 = FFDD, 450 = 01C2. */
+            static const uint8_t expected[23] = {0x21, 0x55, 0xAA, 0xFF, 0x1B, 0xFF, 0xFF, 0x01,
+                                                 0x00, 0xF0, 0x00, 0x0E, 0x10, 0xFC, 0x7C, 0x07,
+                                                 0x08, 0x00, 0xC8, 0xFF, 0xDD, 0x01, 0xC2};
+            CHECK_EQ_INT(board.write_length[0], 23);
+            CHECK(memcmp(board.write_data[0], expected, 23) == 0);
+        } else {
+            CHECK_EQ_INT(board.write_length[0], 11);
+        }
+    }
+    CHECK_EQ_INT(state.counters.v3_packets, 2);
+    CHECK_EQ_INT(state.counters.half_packets, 8);
+    CHECK_EQ_INT(board.magnetometer_reads, 2); /* only on the new readings */
+}
+
+/* Version 2 with the fusion filter: exactly lc_fusion_update on the counts in SI. */
+static void test_v2_fusion(void)
+{
+    mock_board board;
+    memset(&board, 0, sizeof board);
+    lc_node_hal hal = mock_hal(&board);
+    hal.read_magnetometer = mock_read_magnetometer;
+    lc_node_settings settings = lc_node_default_settings(0x31);
+    settings.version = LC_NODE_PACKET_V2;
+    settings.filter = LC_NODE_FILTER_FUSION;
+    settings.sync_rate_hz = 100.0;
+    settings.declination_rad = 0.25;
+    lc_node_state state;
+    CHECK_EQ_INT(lc_node_init(&settings, &state, &hal), LC_OK);
+    lc_fusion_state reference;
+    CHECK_EQ_INT(lc_fusion_init(&reference), LC_OK);
+    lc_fusion_params params = lc_fusion_default_params();
+    const double pi = 3.14159265358979323846;
+    lc_test_seed(77);
+    int max_error = 0;
+    double held[3] = {0.0, 0.0, 0.0};
+    for (int pulse = 0; pulse < 300; pulse++) {
+        for (int i = 0; i < 3; i++) board.gyroscope[i] = (uint16_t)lc_test_random_range(370, 394);
+        board.accelerometer[0] = (int16_t)lc_test_random_range(-20, 20);
+        board.accelerometer[1] = (int16_t)lc_test_random_range(-20, 20);
+        board.accelerometer[2] = (int16_t)lc_test_random_range(-266, -246);
+        board.compass.is_new = pulse % 10 == 3;
+        if (board.compass.is_new || pulse == 0) {
+            board.magnetometer[0] = (int16_t)lc_test_random_range(190, 210);
+            board.magnetometer[1] = (int16_t)lc_test_random_range(-10, 10);
+            board.magnetometer[2] = (int16_t)lc_test_random_range(440, 460);
+            for (int i = 0; i < 3; i++) held[i] = board.magnetometer[i] * 0.1;
+        }
+        uint8_t sync[2] = {0x15, (uint8_t)pulse};
+        board.writes = 0;
+        CHECK_EQ_INT(lc_node_on_sync(&settings, &state, &hal, sync, 2), LC_OK);
+        CHECK_EQ_INT(lc_node_poll(&settings, &state, &hal), LC_OK);
+        CHECK_EQ_INT(board.write_length[0], 15);
+        double rate[3], force[3];
+        for (int i = 0; i < 3; i++) {
+            rate[i] = ((double)board.gyroscope[i] - 1.23 * 1024.0 / 3.3) * (3.3 / 1024.0) /
+                      (3.33e-3 * 180.0 / pi);
+            force[i] = board.accelerometer[i] * 0.0039 * 9.80665;
+        }
+        lc_quat q;
+        CHECK_EQ_INT(lc_fusion_update(&params, &reference, rate, force, held, 0.01, &q), LC_OK);
+        lc_quat turn = {cos(0.125), 0.0, 0.0, sin(0.125)};
+        q = lc_quat_multiply(turn, q);
+        const uint8_t *p = board.write_data[0];
+        double expected[4] = {q.w, q.x, q.y, q.z};
+        for (int i = 0; i < 4; i++) {
+            int sent = (int16_t)((p[1 + 2 * i] << 8) | p[2 + 2 * i]);
+            int error = abs(sent - (int)lround(expected[i] * 16384.0));
+            if (error > max_error) max_error = error;
+        }
+    }
+    CHECK(max_error <= 1);
+    CHECK_EQ_INT(state.counters.v2_packets, 300);
+    CHECK_EQ_INT(board.magnetometer_reads, 31); /* the first pulse, then the 30 new readings */
+    /* Fusion without a magnetometer read, or an unknown filter: refused. */
+    hal.read_magnetometer = NULL;
+    CHECK_EQ_INT(lc_node_init(&settings, &state, &hal), LC_ERR_ARGUMENT);
+    settings.filter = (lc_node_filter)7;
+    CHECK_EQ_INT(lc_node_settings_validate(&settings), LC_ERR_CONFIG);
+}
+
 typedef struct mock_timer_board {
     uint64_t now_us;
     size_t writes;
@@ -333,7 +457,7 @@ static void test_sync_timer(void)
 {
     mock_timer_board board;
     memset(&board, 0, sizeof board);
-    lc_node_hal hal = {&board, NULL, NULL, NULL, NULL, NULL, timer_write, mock_mode, timer_clock};
+    lc_node_hal hal = {&board, NULL, NULL, NULL, NULL, NULL, timer_write, mock_mode, timer_clock, NULL};
     lc_sync_timer_settings settings = {0x0A, 25.0, 254};
     lc_sync_timer_state state;
     CHECK_EQ_INT(lc_sync_timer_init(&settings, &state, &hal), LC_OK);
@@ -374,6 +498,8 @@ int main(void)
     test_collision_retry_and_nack();
     test_late_policies();
     test_v2_quaternion();
+    test_v3_packets();
+    test_v2_fusion();
     test_sync_timer();
     return lc_test_finish("test_node");
 }

@@ -2,7 +2,8 @@
  * motion_capture: the Tier 2 hub's orientation program (thesis section
  * 3.4.2). Reads the bridge stream, runs the thesis method per node (compass
  * heading, pitch and roll turned into a quaternion at once, gyroscope rates
- * appended in quaternion space), checks which nodes sent data in every sync
+ * appended in quaternion space) or, with --filter fusion, the fusion filter
+ * on the raw gyroscope, accelerometer and magnetometer of v3 packets, checks which nodes sent data in every sync
  * interval (section 3.5.1) and writes off-body frames v1 or v2 (section 4.3,
  * docs/protocol.md sections 5 and 6). See docs/hub.md.
  */
@@ -16,9 +17,11 @@
 
 #include "hub_cli.h"
 #include "hub_config.h"
+#include "hub_faults.h"
 #include "hub_io.h"
 #include "hub_presence.h"
 #include "loomcap/bridge.h"
+#include "loomcap/fusion.h"
 #include "loomcap/offbody.h"
 #include "loomcap/quaternion.h"
 #include "loomcap/thesis_orientation.h"
@@ -31,13 +34,19 @@ static const char usage_text[] =
     "usage: motion_capture [options] INPUT\n"
     "\n"
     "Reads the bridge stream from INPUT (a serial device, pty, file or - for\n"
-    "stdin), estimates every node's orientation with the thesis method and\n"
-    "writes off-body frames. Reports the nodes that sent nothing in a sync\n"
+    "stdin), estimates every node's orientation with the thesis method (or the\n"
+    "fusion filter on v3 packets) and writes off-body frames. Reports the nodes that sent nothing in a sync\n"
     "interval on stderr and in the health log.\n"
     "\n"
     "options:\n"
     "  --rate HZ          sync rate, Hz (default 100): dt = samples advanced / HZ\n"
-    "  --filter thesis    orientation method (only 'thesis' for now)\n"
+    "  --filter thesis|fusion\n"
+    "                     orientation method (default thesis); fusion runs the\n"
+    "                     fusion filter on v3 packets (raw magnetometer); a node\n"
+    "                     sending v1 packets is then reported once and ignored\n"
+    "  --declination-deg DEG\n"
+    "                     fusion: magnetic declination added to the heading,\n"
+    "                     degrees east positive (default 0: magnetic north)\n"
     "  --integration trapezoidal|plain\n"
     "                     how gyroscope rates are appended (default trapezoidal)\n"
     "  --scales FILE      per-node scales (see docs/hub.md); default: datasheet values\n"
@@ -57,13 +66,20 @@ static const char usage_text[] =
     "\n"
     "Exit status: 0 input ended or SIGINT/SIGTERM, 1 runtime I/O error, 2 usage.\n";
 
+typedef enum capture_filter { FILTER_THESIS = 0, FILTER_FUSION = 1 } capture_filter;
+
 typedef struct node_state {
     lc_thesis_state thesis;
+    lc_fusion_state fusion;
+    double magnetometer[3];     /* fusion: the last raw magnetometer reading, uT */
+    bool has_magnetometer;      /* fusion: magnetometer is valid */
+    bool sends_v1;              /* fusion: the node sent a v1 full packet (reported, ignored) */
     lc_node_scales scales;
     int16_t q14[4];        /* last orientation sent, Q14 */
     bool has_orientation;  /* q14 is valid */
     bool has_sample;       /* last_sample is valid */
     uint64_t last_sample;  /* sample number of the last packet processed */
+    lc_hub_sensor_watch watch; /* stuck and saturated sensors (hub_faults.h) */
 } node_state;
 
 typedef struct capture {
@@ -71,6 +87,9 @@ typedef struct capture {
     lc_hub_presence presence;
     lc_hub_outputs outputs;
     lc_thesis_settings settings;
+    capture_filter filter;
+    lc_fusion_params fusion_params;
+    lc_quat declination_turn; /* rotation about NED down by the declination */
     node_state nodes[NODE_SLOTS];
     double rate_hz;
     unsigned frame_version;
@@ -78,7 +97,7 @@ typedef struct capture {
     int health_fd;
     int64_t start_ns;
     uint64_t last_missed_syncs;
-    uint64_t packets, syncs, frames, stale_frames, unoriented, duplicates, filter_errors;
+    uint64_t packets, syncs, frames, stale_frames, unoriented, duplicates, filter_errors, wrong_version;
     bool failed;
 } capture;
 
@@ -128,6 +147,63 @@ static void health(capture *c, const char *event, uint64_t sample, const lc_hub_
     }
 }
 
+/* A health event given as text: on stderr and, after the elapsed time, in the health log. */
+static void health_text(capture *c, const char *text)
+{
+    if (!c->quiet) fprintf(stderr, "%s: %s\n", PROGRAM, text);
+    if (c->health_fd >= 0) {
+        char line[704];
+        double elapsed = (double)(lc_hub_monotonic_ns() - c->start_ns) * 1e-9;
+        int m = snprintf(line, sizeof line, "%.6f %s\n", elapsed, text);
+        if (m > 0 && lc_hub_write_all(c->health_fd, (const uint8_t *)line, (size_t)m) != 0) c->failed = true;
+    }
+}
+
+/* --filter fusion on one v1/v3 packet: 0 with *q14 and *flags set when an
+ * orientation is to be sent, 1 when not (counted), -1 never. */
+static int fusion_step(capture *c, node_state *node, const lc_onbody_packet *packet, uint64_t sample,
+                       uint64_t advance, int16_t q14[4], uint8_t *flags)
+{
+    if (packet->kind == LC_ONBODY_V1_FULL) {
+        if (!node->sends_v1) {
+            char text[160];
+            snprintf(text, sizeof text, "wrong-version sample=%llu node 0x%02X sends v1 packets: --filter fusion needs v3",
+                     (unsigned long long)sample, packet->id);
+            health_text(c, text);
+            node->sends_v1 = true;
+        }
+    }
+    if (node->sends_v1) {
+        c->wrong_version++;
+        return 1;
+    }
+    lc_imu_sample si;
+    if (lc_onbody_to_si(packet, &node->scales, &si) != LC_OK) {
+        c->filter_errors++;
+        return 1;
+    }
+    if (si.has_magnetometer) {
+        memcpy(node->magnetometer, si.magnetometer, sizeof node->magnetometer);
+        node->has_magnetometer = true;
+    }
+    if (!node->has_magnetometer) { /* no reading yet: the heading is unknown */
+        c->unoriented++;
+        return 1;
+    }
+    lc_quat q;
+    if (lc_fusion_update(&c->fusion_params, &node->fusion, si.gyroscope, si.accelerometer, node->magnetometer,
+                         (double)advance / c->rate_hz, &q) != LC_OK ||
+        lc_q14_from_quat(lc_quat_multiply(c->declination_turn, q), q14) != LC_OK) {
+        c->filter_errors++;
+        return 1;
+    }
+    *flags = 0;
+    if (si.has_magnetometer) *flags |= LC_OFFBODY_FLAG_COMPASS;
+    if (node->fusion.magnetic_disturbance) *flags |= LC_OFFBODY_FLAG_MAG_DISTURBANCE;
+    if (node->fusion.at_rest) *flags |= LC_OFFBODY_FLAG_AT_REST;
+    return 0;
+}
+
 /* Encodes one frame per link (each with that link's sequence) and sends it. */
 static int emit_frame(capture *c, uint8_t id, uint64_t sample, uint8_t flags, const int16_t q14[4])
 {
@@ -154,6 +230,30 @@ static int emit_frame(capture *c, uint8_t id, uint64_t sample, uint8_t flags, co
     return 0;
 }
 
+/* Health events of a stuck or saturated sensor (hub_faults.h): "stuck-gyroscope"
+ * and "unstuck-...", "saturated-accelerometer" and "unsaturated-...". The
+ * sensors are watched from the end of learning (at once with --nodes), as
+ * the missing-node checks. */
+static void watch_sensors(capture *c, node_state *node, const lc_bus_record *record)
+{
+    if (c->presence.learning) return;
+    lc_hub_sensor_events events = lc_hub_sensor_watch_packet(&node->watch, &record->packet, &node->scales);
+    if ((events.stuck | events.unstuck | events.saturated | events.unsaturated) == 0) return;
+    lc_hub_node_set one;
+    lc_hub_node_set_clear(&one);
+    lc_hub_node_set_add(&one, record->packet.id);
+    static const char *const prefix[4] = {"stuck-", "unstuck-", "saturated-", "unsaturated-"};
+    unsigned masks[4] = {events.stuck, events.unstuck, events.saturated, events.unsaturated};
+    for (unsigned e = 0; e < 4; e++) {
+        for (unsigned s = 0; s < LC_HUB_SENSOR_COUNT; s++) {
+            if (!(masks[e] & (1u << s))) continue;
+            char name[40];
+            (void)snprintf(name, sizeof name, "%s%s", prefix[e], lc_hub_sensor_name((lc_hub_sensor)s));
+            health(c, name, record->sample, &one, 0);
+        }
+    }
+}
+
 static int on_packet(capture *c, const lc_bus_record *record)
 {
     const lc_onbody_packet *packet = &record->packet;
@@ -165,6 +265,7 @@ static int on_packet(capture *c, const lc_bus_record *record)
         lc_hub_node_set_add(&one, packet->id);
         health(c, "new", record->sample, &one, 0);
     }
+    watch_sensors(c, node, record);
     uint64_t advance = 1;
     if (node->has_sample) {
         if (record->sample == node->last_sample) {
@@ -179,6 +280,11 @@ static int on_packet(capture *c, const lc_bus_record *record)
     uint8_t flags = 0;
     if (packet->kind == LC_ONBODY_V2) {
         memcpy(node->q14, packet->quaternion, sizeof node->q14);
+        node->has_orientation = true;
+    } else if (c->filter == FILTER_FUSION) {
+        int16_t q14[4];
+        if (fusion_step(c, node, packet, record->sample, advance, q14, &flags) != 0) return 0;
+        memcpy(node->q14, q14, sizeof q14);
         node->has_orientation = true;
     } else {
         lc_imu_sample si;
@@ -329,6 +435,7 @@ LC_WARN_UNUSED static int load_scales(capture *c, const char *path)
 typedef enum capture_option {
     CAPTURE_RATE,
     CAPTURE_FILTER,
+    CAPTURE_DECLINATION,
     CAPTURE_INTEGRATION,
     CAPTURE_FRAME,
     CAPTURE_SCALES,
@@ -341,6 +448,7 @@ typedef enum capture_option {
 static const lc_hub_option capture_options[CAPTURE_OPTION_COUNT] = {
     [CAPTURE_RATE] = {"--rate", true},
     [CAPTURE_FILTER] = {"--filter", true},
+    [CAPTURE_DECLINATION] = {"--declination-deg", true},
     [CAPTURE_INTEGRATION] = {"--integration", true},
     [CAPTURE_FRAME] = {"--frame", true},
     [CAPTURE_SCALES] = {"--scales", true},
@@ -374,7 +482,23 @@ LC_WARN_UNUSED static const char *apply_option(capture *c, given_names *given, c
         return NULL;
     }
     case CAPTURE_FILTER:
-        return strcmp(value, "thesis") == 0 ? NULL : "--filter: unknown method (only 'thesis'): ";
+        if (strcmp(value, "thesis") == 0) c->filter = FILTER_THESIS;
+        else if (strcmp(value, "fusion") == 0) c->filter = FILTER_FUSION;
+        else return "--filter: expected thesis or fusion, got ";
+        return NULL;
+    case CAPTURE_DECLINATION: {
+        char *end = NULL;
+        errno = 0;
+        double degrees = strtod(value, &end);
+        if (errno != 0 || end == value || *end != '\0' || !isfinite(degrees) || fabs(degrees) > 180.0)
+            return "--declination-deg: not an angle in degrees within +-180: ";
+        double half = degrees * 3.14159265358979323846 / 360.0; /* half the angle, rad */
+        c->declination_turn.w = cos(half);
+        c->declination_turn.x = 0.0;
+        c->declination_turn.y = 0.0;
+        c->declination_turn.z = sin(half);
+        return NULL;
+    }
     case CAPTURE_INTEGRATION:
         if (strcmp(value, "trapezoidal") == 0) c->settings.integration = LC_THESIS_TRAPEZOIDAL;
         else if (strcmp(value, "plain") == 0) c->settings.integration = LC_THESIS_PLAIN_APPEND;
@@ -402,6 +526,9 @@ int main(int argc, char **argv)
     c->frame_version = 2;
     c->health_fd = -1;
     c->settings = lc_thesis_default_settings();
+    c->filter = FILTER_THESIS;
+    c->fusion_params = lc_fusion_default_params();
+    c->declination_turn = lc_quat_identity();
 
     lc_hub_link_options links;
     lc_hub_link_options_init(&links);
@@ -433,6 +560,8 @@ int main(int argc, char **argv)
     for (unsigned id = 0; id < NODE_SLOTS; id++) {
         c->nodes[id].scales = lc_node_scales_default();
         if (lc_thesis_init(&c->nodes[id].thesis) != LC_OK) return LC_HUB_EXIT_RUNTIME;
+        if (lc_fusion_init(&c->nodes[id].fusion) != LC_OK) return LC_HUB_EXIT_RUNTIME;
+        lc_hub_sensor_watch_init(&c->nodes[id].watch, (uint32_t)learn_samples); /* one second of readings */
     }
     if (given.scales) {
         int result = load_scales(c, given.scales);
@@ -462,11 +591,11 @@ int main(int argc, char **argv)
     char counters[512];
     snprintf(counters, sizeof counters,
              "frames=%llu stale_frames=%llu unoriented=%llu duplicates=%llu missing_intervals=%llu "
-             "missing_node_intervals=%llu sent=%llu dropped=%llu",
+             "missing_node_intervals=%llu sent=%llu dropped=%llu wrong_version=%llu",
              (unsigned long long)c->frames, (unsigned long long)c->stale_frames, (unsigned long long)c->unoriented,
              (unsigned long long)c->duplicates, (unsigned long long)c->presence.missing_intervals,
              (unsigned long long)c->presence.missing_node_intervals, (unsigned long long)session.sent_bytes,
-             (unsigned long long)session.dropped_bytes);
+             (unsigned long long)session.dropped_bytes, (unsigned long long)c->wrong_version);
     lc_hub_session_report(&session, &c->decoder, c->packets, c->syncs, counters);
     return status;
 }

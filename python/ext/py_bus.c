@@ -13,7 +13,7 @@
 /** Per-node totals as numpy sees them. */
 typedef struct lc_py_bus_node {
     double max_latency_s;
-    uint64_t syncs, sent, full_packets, half_packets, v2_packets, late, dropped;
+    uint64_t syncs, sent, full_packets, half_packets, v2_packets, v3_packets, late, dropped;
     uint64_t arbitration_lost, nacks, bad_syncs, sensor_errors;
     uint8_t id;
 } lc_py_bus_node;
@@ -25,6 +25,7 @@ static const lc_py_field node_fields[] = {
     {"full_packets", "=u8", offsetof(lc_py_bus_node, full_packets)},
     {"half_packets", "=u8", offsetof(lc_py_bus_node, half_packets)},
     {"v2_packets", "=u8", offsetof(lc_py_bus_node, v2_packets)},
+    {"v3_packets", "=u8", offsetof(lc_py_bus_node, v3_packets)},
     {"late", "=u8", offsetof(lc_py_bus_node, late)},
     {"dropped", "=u8", offsetof(lc_py_bus_node, dropped)},
     {"arbitration_lost", "=u8", offsetof(lc_py_bus_node, arbitration_lost)},
@@ -92,7 +93,10 @@ PyDoc_STRVAR(py_bus_simulate_doc,
              "bus_simulate(ids, gyroscope, accelerometer, compass, new_reading, samples, timing,\n"
              "             rate_hz, drift_ppm, wander_ppm, wander_period_s, timer_address,\n"
              "             first_sequence, version, late_policy, max_write_attempts, scales,\n"
-             "             plain_append, read_time_s, bridge_acknowledges, log_capacity)\n--\n\n"
+             "             plain_append, read_time_s, bridge_acknowledges, log_capacity\n"
+             "             [, magnetometer, fusion_filter, declination_rad])\n--\n\n"
+             "version 1, 2 or 3; magnetometer None or int16 K x N x 3 (0.1 uT counts);\n"
+             "fusion_filter true: v2 nodes run the fusion filter.\n"
              "Runs the on-body bus simulation. Arrays are raw native buffers: uint16 K x N x 3,\n"
              "int16 K x N x 3, int16 K x N x 3, uint8 K x N. Returns (bridge bytes, node records,\n"
              "transaction records, summary dict).");
@@ -100,17 +104,18 @@ PyDoc_STRVAR(py_bus_simulate_doc,
 static PyObject *py_bus_simulate(PyObject *self, PyObject *args)
 {
     (void)self;
-    PyObject *ids_obj, *gyro_obj, *accel_obj, *compass_obj, *new_obj, *scales_obj;
+    PyObject *ids_obj, *gyro_obj, *accel_obj, *compass_obj, *new_obj, *scales_obj, *mag_obj = Py_None;
     Py_ssize_t samples, log_capacity;
-    int timer_address, first_sequence, version, policy, attempts, plain, acknowledges;
+    int timer_address, first_sequence, version, policy, attempts, plain, acknowledges, fusion = 0;
     lc_bussim_config c = lc_bussim_default_config();
-    if (!PyArg_ParseTuple(args, "OOOOOn(ddddddd)ddddiiiiiOpdpn:bus_simulate", &ids_obj, &gyro_obj,
+    if (!PyArg_ParseTuple(args, "OOOOOn(ddddddd)ddddiiiiiOpdpn|Opd:bus_simulate", &ids_obj, &gyro_obj,
                           &accel_obj, &compass_obj, &new_obj, &samples, &c.timing.t_buf,
                           &c.timing.t_low, &c.timing.t_high, &c.timing.t_su_stop,
                           &c.timing.t_byte_buf, &c.timing.t_su_addr, &c.timing.t_data_stop,
                           &c.sync_rate_hz, &c.drift_ppm, &c.wander_ppm, &c.wander_period_s,
                           &timer_address, &first_sequence, &version, &policy, &attempts,
-                          &scales_obj, &plain, &c.node_read_time_s, &acknowledges, &log_capacity))
+                          &scales_obj, &plain, &c.node_read_time_s, &acknowledges, &log_capacity,
+                          &mag_obj, &fusion, &c.declination_rad))
         return NULL;
     if (samples < 0 || log_capacity < 0 || timer_address < 0 || timer_address > 127 ||
         first_sequence < 0 || first_sequence > 255 || attempts < 1 || attempts > 255) {
@@ -119,18 +124,19 @@ static PyObject *py_bus_simulate(PyObject *self, PyObject *args)
     }
     c.timer_address = (uint8_t)timer_address;
     c.first_sequence = (uint8_t)first_sequence;
-    c.version = version == 2 ? LC_NODE_PACKET_V2 : LC_NODE_PACKET_V1;
+    c.version = version == 2 ? LC_NODE_PACKET_V2 : version == 3 ? LC_NODE_PACKET_V3 : LC_NODE_PACKET_V1;
+    c.filter = fusion ? LC_NODE_FILTER_FUSION : LC_NODE_FILTER_THESIS;
     c.late_policy = policy ? LC_NODE_LATE_DROP : LC_NODE_LATE_DELAY;
     c.max_write_attempts = (uint8_t)attempts;
     c.thesis.integration = plain ? LC_THESIS_PLAIN_APPEND : LC_THESIS_TRAPEZOIDAL;
     c.bridge_acknowledges = acknowledges != 0;
     c.sample_count = (size_t)samples;
 
-    Py_buffer ids, gyro, accel, compass, fresh, scales;
+    Py_buffer ids, gyro, accel, compass, fresh, scales, mag;
     if (PyObject_GetBuffer(ids_obj, &ids, PyBUF_C_CONTIGUOUS) < 0) return NULL;
     size_t n = (size_t)ids.len, rows = (size_t)samples * n;
     PyObject *result = NULL;
-    int have_gyro = 0, have_accel = 0, have_compass = 0, have_new = 0, have_scales = 0;
+    int have_gyro = 0, have_accel = 0, have_compass = 0, have_new = 0, have_scales = 0, have_mag = 0;
     lc_bussim_node *nodes = NULL;
     uint8_t *bridge = NULL;
     lc_bussim_transaction *log = NULL;
@@ -142,6 +148,11 @@ static PyObject *py_bus_simulate(PyObject *self, PyObject *args)
     have_compass = 1;
     if (get_exact(new_obj, &fresh, rows, "new_reading") < 0) goto done;
     have_new = 1;
+    if (mag_obj != Py_None) {
+        if (get_exact(mag_obj, &mag, rows * 3 * sizeof(int16_t), "magnetometer") < 0) goto done;
+        have_mag = 1;
+        c.magnetometer = mag.buf;
+    }
     if (get_exact(scales_obj, &scales, sizeof(lc_node_scales), "scales") < 0) goto done;
     have_scales = 1;
     memcpy(&c.scales, scales.buf, sizeof c.scales);
@@ -181,6 +192,7 @@ static PyObject *py_bus_simulate(PyObject *self, PyObject *args)
         out[i].full_packets = k->full_packets;
         out[i].half_packets = k->half_packets;
         out[i].v2_packets = k->v2_packets;
+        out[i].v3_packets = k->v3_packets;
         out[i].late = k->late;
         out[i].dropped = k->dropped;
         out[i].arbitration_lost = k->arbitration_lost;
@@ -205,6 +217,7 @@ done:
     PyMem_Free(bridge);
     PyMem_Free(log);
     if (have_scales) PyBuffer_Release(&scales);
+    if (have_mag) PyBuffer_Release(&mag);
     if (have_new) PyBuffer_Release(&fresh);
     if (have_compass) PyBuffer_Release(&compass);
     if (have_accel) PyBuffer_Release(&accel);

@@ -20,7 +20,7 @@
 
 /** One bridge record as a flat struct for numpy. */
 typedef struct lc_py_bus_record {
-    uint8_t kind;             /* 1, 2, 3 = lc_onbody_kind; 4 = sync pulse */
+    uint8_t kind;             /* 1, 2, 3, 5 = lc_onbody_kind; 4 = sync pulse */
     uint64_t sample;          /* sync pulses so far, gaps counted */
     uint8_t id;               /* node ID (packets) */
     uint16_t gyroscope[3];    /* raw 10-bit counts (v1) */
@@ -29,13 +29,14 @@ typedef struct lc_py_bus_record {
     int16_t pitch;
     int16_t roll;
     int16_t quaternion[4];    /* Q14 (v2) */
+    int16_t magnetometer[3];  /* HMC6343 counts of 0.1 uT (v3) */
     uint8_t sync_sequence;    /* sync pulses */
     uint8_t sync_source;      /* 7-bit address of the sync timer */
 } lc_py_bus_record;
 
-/* Number of doubles per record in onbody_to_si's output:
- * accelerometer 3, gyroscope 3, compass (heading, pitch, roll) 3, quaternion 4. */
-#define LC_PY_SI_WIDTH 13
+/* Number of doubles per record in onbody_to_si's output: accelerometer 3,
+ * gyroscope 3, compass (heading, pitch, roll) 3, quaternion 4, magnetometer 3. */
+#define LC_PY_SI_WIDTH 16
 #define LC_PY_SCALE_TABLE 128
 
 #if defined(__GNUC__) || defined(__clang__)
@@ -82,6 +83,7 @@ static PyObject *raise_packet_problem(int decode, const char *what, const lc_onb
         else if (strcmp(problem.field, "pitch") == 0) rule = " (legal -900..900)";
         else if (strcmp(problem.field, "roll") == 0) rule = " (legal -1800..1800)";
         else if (strncmp(problem.field, "quaternion", 10) == 0) rule = " (legal -16384..16384)";
+        else if (strncmp(problem.field, "magnetometer", 12) == 0) rule = " (legal -2000..2000)";
         raise_message(type, "%s: %s = %ld is out of its legal range%s", what, problem.field,
                      problem.value, rule);
         return NULL;
@@ -93,7 +95,7 @@ static PyObject *raise_packet_problem(int decode, const char *what, const lc_onb
         return NULL;
     }
     if (problem.status == LC_ERR_VERSION) {
-        raise_message(type, "%s: unknown packet kind %d (1 = v1 full, 2 = v1 half, 3 = v2)", what,
+        raise_message(type, "%s: unknown packet kind %d (1 = v1 full, 2 = v1 half, 3 = v2, 5 = v3)", what,
                      (int)packet->kind);
         return NULL;
     }
@@ -107,7 +109,7 @@ static PyObject *raise_decode_problem(lc_status status, const uint8_t *data, siz
     if (status == LC_ERR_LENGTH) {
         raise_message(lc_py_decode_error,
                      "%s: %zu bytes is not an on-body packet length (17 v1 full, 11 v1 half, "
-                     "15 v2)",
+                     "15 v2, 23 v3)",
                      what, length);
         return NULL;
     }
@@ -222,6 +224,7 @@ static void record_from_bus(const lc_bus_record *in, lc_py_bus_record *out)
     out->pitch = p->pitch;
     out->roll = p->roll;
     memcpy(out->quaternion, p->quaternion, sizeof out->quaternion);
+    memcpy(out->magnetometer, p->magnetometer, sizeof out->magnetometer);
 }
 
 static void packet_from_record(const lc_py_bus_record *in, lc_onbody_packet *out)
@@ -235,15 +238,17 @@ static void packet_from_record(const lc_py_bus_record *in, lc_onbody_packet *out
     out->pitch = in->pitch;
     out->roll = in->roll;
     memcpy(out->quaternion, in->quaternion, sizeof out->quaternion);
+    memcpy(out->magnetometer, in->magnetometer, sizeof out->magnetometer);
 }
 
 static PyObject *packet_to_tuple(const lc_onbody_packet *p)
 {
-    return Py_BuildValue("(ii(iii)(iii)iii(iiii))", (int)p->kind, (int)p->id, (int)p->gyroscope[0],
+    return Py_BuildValue("(ii(iii)(iii)iii(iiii)(iii))", (int)p->kind, (int)p->id, (int)p->gyroscope[0],
                          (int)p->gyroscope[1], (int)p->gyroscope[2], (int)p->accelerometer[0],
                          (int)p->accelerometer[1], (int)p->accelerometer[2], (int)p->heading,
                          (int)p->pitch, (int)p->roll, (int)p->quaternion[0], (int)p->quaternion[1],
-                         (int)p->quaternion[2], (int)p->quaternion[3]);
+                         (int)p->quaternion[2], (int)p->quaternion[3], (int)p->magnetometer[0],
+                         (int)p->magnetometer[1], (int)p->magnetometer[2]);
 }
 
 /* Borrows a C-contiguous buffer holding whole records. */
@@ -275,6 +280,7 @@ static PyObject *py_record_layout(PyObject *self, PyObject *args)
         {"pitch", "=i2", offsetof(lc_py_bus_record, pitch)},
         {"roll", "=i2", offsetof(lc_py_bus_record, roll)},
         {"quaternion", "(4,)=i2", offsetof(lc_py_bus_record, quaternion)},
+        {"magnetometer", "(3,)=i2", offsetof(lc_py_bus_record, magnetometer)},
         {"sync_sequence", "=u1", offsetof(lc_py_bus_record, sync_sequence)},
         {"sync_source", "=u1", offsetof(lc_py_bus_record, sync_source)},
     };
@@ -362,12 +368,13 @@ static PyObject *py_pack_scales(PyObject *self, PyObject *args)
 static PyObject *py_onbody_encode(PyObject *self, PyObject *args)
 {
     (void)self;
-    PyObject *kind_o, *id_o, *gyro_o, *accel_o, *heading_o, *pitch_o, *roll_o, *quat_o;
-    if (!PyArg_ParseTuple(args, "OOOOOOOO", &kind_o, &id_o, &gyro_o, &accel_o, &heading_o, &pitch_o,
-                          &roll_o, &quat_o))
+    PyObject *kind_o, *id_o, *gyro_o, *accel_o, *heading_o, *pitch_o, *roll_o, *quat_o, *mag_o = NULL;
+    if (!PyArg_ParseTuple(args, "OOOOOOOO|O", &kind_o, &id_o, &gyro_o, &accel_o, &heading_o, &pitch_o,
+                          &roll_o, &quat_o, &mag_o))
         return NULL;
-    long kind, id, gyro[3], accel[3], heading, pitch, roll, quat[4];
-    if (read_int(kind_o, "kind", &kind, 1, 3) < 0 || read_int(id_o, "id", &id, 0, 255) < 0 ||
+    long kind, id, gyro[3], accel[3], heading, pitch, roll, quat[4], mag[3] = {0, 0, 0};
+    if (read_int(kind_o, "kind", &kind, 1, 5) < 0 || read_int(id_o, "id", &id, 0, 255) < 0 ||
+        (mag_o && read_ints(mag_o, "magnetometer", mag, 3, -32768, 32767) < 0) ||
         read_ints(gyro_o, "gyroscope", gyro, 3, 0, 65535) < 0 ||
         read_ints(accel_o, "accelerometer", accel, 3, -32768, 32767) < 0 ||
         read_int(heading_o, "heading", &heading, 0, 65535) < 0 ||
@@ -387,6 +394,7 @@ static PyObject *py_onbody_encode(PyObject *self, PyObject *args)
     p.pitch = (int16_t)pitch;
     p.roll = (int16_t)roll;
     for (int i = 0; i < 4; i++) p.quaternion[i] = (int16_t)quat[i];
+    for (int i = 0; i < 3; i++) p.magnetometer[i] = (int16_t)mag[i];
     uint8_t out[LC_ONBODY_MAX_SIZE];
     size_t written = 0;
     if (lc_onbody_encode(&p, out, sizeof out, &written) != LC_OK)
@@ -683,6 +691,7 @@ static PyObject *py_onbody_to_si(PyObject *self, PyObject *args)
         row[7] = x.pitch;
         row[8] = x.roll;
         for (int k = 0; k < 4; k++) row[9 + k] = x.quaternion[k];
+        for (int k = 0; k < 3; k++) row[13 + k] = x.magnetometer[k];
     }
     PyBuffer_Release(&view);
     return out;
@@ -778,7 +787,7 @@ static PyMethodDef lc_onbody_methods[] = {
     {"onbody_pack_scales", py_pack_scales, METH_VARARGS,
      "Validates a scales tuple and packs it into the C struct's bytes."},
     {"onbody_encode", py_onbody_encode, METH_VARARGS,
-     "(kind, id, gyroscope, accelerometer, heading, pitch, roll, quaternion) -> packet bytes."},
+     "(kind, id, gyroscope, accelerometer, heading, pitch, roll, quaternion[, magnetometer]) -> packet bytes."},
     {"onbody_decode", py_onbody_decode, METH_VARARGS, "packet bytes -> fields tuple."},
     {"sync_encode", py_sync_encode, METH_VARARGS, "(timer_address, sequence) -> 2 bytes."},
     {"sync_decode", py_sync_decode, METH_VARARGS, "2 bytes -> (timer_address, sequence)."},

@@ -117,7 +117,7 @@ static PyObject *py_rawlog_encode_record(PyObject *self, PyObject *args)
     lc_status status = lc_rawlog_record_encode((uint8_t)kind, (uint64_t)time_ns, payload.buf,
                                                (size_t)payload.len, out, sizeof out, &written);
     if (status == LC_ERR_LENGTH) {
-        static const char *rules[6] = {"", "11, 15 or 17", "2", "1..255", "1..255", "11 or 21"};
+        static const char *rules[6] = {"", "11, 15, 17 or 23", "2", "1..255", "1..255", "11 or 21"};
         PyErr_Format(lc_py_encode_error, "a kind %d record holds %s payload bytes, got %zd", kind,
                      rules[kind], payload.len);
     } else if (status == LC_ERR_RANGE) {

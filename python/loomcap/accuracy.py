@@ -51,6 +51,7 @@ from loomcap import onbody
 from loomcap import quaternion as quat
 from loomcap import thesis_tables
 from loomcap.errors import ConfigError, InputError, LoomcapError
+from loomcap.orientation import fusion as fusion_method
 from loomcap.orientation import thesis as thesis_method
 
 __all__ = [
@@ -95,6 +96,8 @@ __all__ = [
     "analyse_run",
     "StudyResult",
     "run_study",
+    "BYTE_PATHS",
+    "firmware_bridge",
     "thesis_aggregates",
     "add_arguments",
     "run",
@@ -261,20 +264,35 @@ def node_orientations_from_bridge(
     names: Mapping[int, str] | None = None,
     scales: Any = None,
     integration: str = "trapezoidal",
+    method: str = "thesis",
+    declination_rad: float = 0.0,
 ) -> NodeOrientations:
-    """Decode a bridge stream and run the thesis method per node, as the hub does.
+    """Decode a bridge stream and run an orientation method per node, as the hub does.
 
     The stream is decoded (:func:`loomcap.onbody.decode_bridge`), converted
-    to SI (:func:`loomcap.onbody.to_si`: gyroscope rad/s, compass rad) and
-    each node's gyroscope and compass samples run through
-    :func:`loomcap.orientation.thesis` at the sync rate; v2 packets carry the
-    node's own quaternion, which is taken as sent.
+    to SI (:func:`loomcap.onbody.to_si`: gyroscope rad/s, accelerometer
+    m/s², compass rad, magnetometer µT) and each node's samples run at the
+    sync rate through ``method``:
+
+    - ``"thesis"``: :func:`loomcap.orientation.thesis` on the gyroscope and
+      the compass's heading, pitch and roll (v1 full or v3 packets);
+    - ``"fusion"``: :func:`loomcap.orientation.fusion` on the gyroscope,
+      the accelerometer and the raw magnetometer of v3 packets, held between
+      compass readings (half packets carry none), from the node's first v3
+      packet on; the filter's magnetic heading is turned to true north by
+      ``declination_rad`` (the compass's variation setting plays that part
+      in the thesis method). A node sending v1 full packets is an
+      :class:`~loomcap.errors.InputError`: the fusion filter needs v3.
+
+    v2 packets carry the node's own quaternion, which is taken as sent by
+    both methods.
 
     Sample k is the k-th sync pulse of the stream: time ``k / sync_rate_hz``
     on the garment's clock (the first pulse at 0), missed pulses counted by
     the decoder. A node's packet missing at a pulse leaves a gap: its rate
-    there is interpolated linearly between its neighbours (the thesis method
-    needs a rate at every pulse) and it has no compass update.
+    (and specific force) there is interpolated linearly between its
+    neighbours (both methods need a sample at every pulse) and it has no
+    compass update.
 
     Parameters
     ----------
@@ -287,16 +305,26 @@ def node_orientations_from_bridge(
     scales : NodeScales or mapping, optional
         As for :func:`loomcap.onbody.to_si`.
     integration : str
-        As for :func:`loomcap.orientation.thesis`.
+        As for :func:`loomcap.orientation.thesis` (thesis method only).
+    method : str
+        ``"thesis"`` (default) or ``"fusion"``.
+    declination_rad : float
+        Fusion only: magnetic declination, rad, east positive, added to the
+        filter's heading (0: magnetic north).
 
     Returns
     -------
     NodeOrientations
-        Nodes in ascending ID order.
+        Nodes in ascending ID order, ``q_node→NED``.
     """
     rate = float(sync_rate_hz)
     if not math.isfinite(rate) or rate <= 0.0:
         raise ConfigError(f"sync_rate_hz: must be a positive number of Hz, got {sync_rate_hz!r}")
+    if method not in ORIENTATION_METHODS:
+        raise ConfigError(f"method: expected one of {', '.join(ORIENTATION_METHODS)}, got {method!r}")
+    declination = float(declination_rad)
+    if not math.isfinite(declination) or abs(declination) > math.pi:
+        raise ConfigError(f"declination_rad: expected a finite angle within ±π rad, got {declination_rad!r}")
     records, _ = onbody.decode_bridge(bytes(bridge))
     if records.shape[0] == 0:
         raise InputError("bridge: the stream holds no frame")
@@ -308,27 +336,49 @@ def node_orientations_from_bridge(
     count = int(sample.max())
     ids = np.unique(records["id"][packets])
     out = np.full((count, ids.shape[0], 4), np.nan)
+    turn = quat.from_heading_pitch_roll(np.array([declination, 0.0, 0.0]))
     for column, node in enumerate(ids):  # loop over nodes only
         rows = np.flatnonzero(packets & (records["id"] == node))
         index = sample[rows] - 1
         index, first = np.unique(index, return_index=True)  # one packet per pulse: the first
         rows = rows[first]
         start = int(index[0])
-        v2 = records["kind"][rows] == onbody.KIND_V2
+        kinds = records["kind"][rows]
+        v2 = kinds == onbody.KIND_V2
         if v2.all():
             q = np.full((count - start, 4), np.nan)
             q[index - start] = si["quaternion"][rows]
             out[start:, column] = quat.normalize(_fill_rows(q, index - start))
             continue
         if v2.any():
-            raise InputError(f"bridge: node 0x{int(node):02X} sends both v1 and v2 packets")
+            raise InputError(f"bridge: node 0x{int(node):02X} sends both v2 and v1/v3 packets")
+        if method == "fusion":
+            if (kinds == onbody.KIND_V1_FULL).any():
+                raise InputError(f"bridge: node 0x{int(node):02X} sends v1 packets: method 'fusion' needs v3 "
+                                 "(the raw magnetometer)")
+            v3 = np.flatnonzero(kinds == onbody.KIND_V3)
+            if v3.shape[0] == 0:
+                continue  # no magnetometer reading yet: unknown throughout
+            start = int(index[v3[0]])
         span = np.arange(start, count)
         gyro = np.empty((span.shape[0], 3))
         for axis in range(3):
             gyro[:, axis] = np.interp(span, index, si["gyroscope"][rows, axis])
-        compass = np.full((span.shape[0], 3), np.nan)
-        compass[index - start] = si["compass"][rows]
-        out[start:, column] = thesis_method(gyro, compass, rate=rate, integration=integration)
+        if method == "thesis":
+            compass = np.full((span.shape[0], 3), np.nan)
+            keep = index >= start
+            compass[index[keep] - start] = si["compass"][rows[keep]]
+            out[start:, column] = thesis_method(gyro, compass, rate=rate, integration=integration)
+            continue
+        accel = np.empty((span.shape[0], 3))
+        for axis in range(3):
+            accel[:, axis] = np.interp(span, index, si["accelerometer"][rows, axis])
+        mag = np.full((span.shape[0], 3), np.nan)
+        v3_rows = rows[v3]
+        mag[index[v3] - start] = si["magnetometer"][v3_rows]
+        mag = _fill_rows(mag, index[v3] - start)
+        q = fusion_method(gyro, accel, mag, rate=rate)
+        out[start:, column] = quat.multiply(np.broadcast_to(turn, q.shape), q)
     labels = tuple((names or {}).get(int(i), f"0x{int(i):02X}") for i in ids)
     return NodeOrientations(time_s=np.arange(count) / rate, names=labels, quaternions=out)
 
@@ -341,13 +391,36 @@ def _fill_rows(q: np.ndarray, present: np.ndarray) -> np.ndarray:
     return q[last]
 
 
-def node_orientations_from_run(run: Any, *, integration: str = "trapezoidal") -> NodeOrientations:
+def node_orientations_from_run(run: Any, *, integration: str = "trapezoidal",
+                               method: str = "thesis") -> NodeOrientations:
     """The node orientations the hub computes from a
-    :class:`loomcap.garment.GarmentRun`'s bridge bytes (nothing else of the
-    run is used but its layout's names and sync rate)."""
+    :class:`loomcap.garment.GarmentRun`'s bridge bytes with ``method``
+    (``"thesis"`` or ``"fusion"``, see :func:`node_orientations_from_bridge`;
+    ``"fusion"`` needs a garment sending v3 packets,
+    ``GarmentParams(packet_version=3)``). Nothing else of the run is used
+    but its layout's names, its sync rate and, for the fusion filter, the
+    declination its compasses were programmed with."""
     names = {node.id: node.name for node in run.layout.nodes}
+    declination = _programmed_declination(run.params) if method == "fusion" else 0.0
     return node_orientations_from_bridge(run.bridge, sync_rate_hz=run.samples.sync_rate_hz, names=names,
-                                         integration=integration)
+                                         integration=integration, method=method, declination_rad=declination)
+
+
+#: Orientation methods of :func:`node_orientations_from_bridge`.
+ORIENTATION_METHODS = ("thesis", "fusion")
+
+
+def _programmed_declination(params: Any) -> float:
+    """The variation a garment with ``params`` programs into its compasses, rad
+    (as :class:`loomcap.garment.VirtualGarment` sets it)."""
+    from loomcap.field import earth_field
+
+    value = getattr(params, "declination", "none")
+    if value == "site":
+        return math.radians(earth_field().declination_deg)
+    if value == "none":
+        return 0.0
+    return float(value)
 
 
 def resample_orientations(time_s: Any, quaternions: Any, at_s: Any) -> np.ndarray:
@@ -1760,21 +1833,64 @@ def _subjects(subjects: int | Sequence[Any]) -> tuple[Any, ...]:
     return tuple(out)
 
 
+#: How :func:`run_study` turns a recording's node samples into bridge bytes.
+BYTE_PATHS = ("python", "firmware")
+
+
+def firmware_bridge(run: Any) -> bytes:
+    """The bridge bytes of a :class:`loomcap.garment.GarmentRun` through the
+    real node firmware on the simulated on-body bus.
+
+    The run's :class:`~loomcap.garment.NodeSamples` (counts at the sync
+    pulses) go to :func:`loomcap.bus.simulate_samples`: the sync timer's
+    general call on its own crystal (the garment's ``sync_clock_drift_ppm``),
+    every node's firmware sampling and packing its counts (v1 full and half
+    packets, or the run's packet version), arbitration and the bridge's
+    framing (``docs/firmware.md``). A bus that carries every packet in time
+    gives the bytes :class:`loomcap.garment.Packetiser` writes; late or
+    dropped packets show up as they would on the garment.
+    """
+    from loomcap import bus
+
+    version = int(run.params.packet_version)
+    options: dict[str, Any] = {"v2": True} if version == 2 else ({"version": version} if version != 1 else {})
+    result = bus.simulate_samples(run.samples, drift_ppm=float(run.params.sync_clock_drift_ppm), log=False,
+                                  **options)
+    return result.bridge
+
+
+def _analyse_recording(recording: Any, *, analysis: AnalysisParams, keep_series: bool, byte_path: str,
+                       method: str) -> TestResult:
+    """One study test: the recording's bytes (its own or the firmware's) →
+    node orientations → :func:`analyse_test` against its optical capture."""
+    from dataclasses import replace as _replace
+
+    if byte_path == "firmware":
+        recording = _replace(recording, bridge=firmware_bridge(recording))
+    options = {} if method == "thesis" else {"method": method}
+    nodes = node_orientations_from_run(recording, **options)
+    return analyse_test(nodes, recording.optical, ruler_mapping_from_capture(recording.ruler), params=analysis,
+                        keep_series=keep_series)
+
+
 def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1, 9), *, seed: int = 2011,
               params: Any = None, analysis: AnalysisParams | None = None, duration_s: float = 20.0,
               rate_hz: float = 1000.0, layout: Any = None, variability: Any = None,
               progress: bool | Callable[[int, int, str], Any] | None = None,
-              keep_series: bool = False) -> StudyResult:
+              keep_series: bool = False, byte_path: str = "firmware", method: str = "thesis") -> StudyResult:
     """The thesis's study on the virtual garment: garment → bytes → thesis method → analysis.
 
     Each subject wears one garment through all tests and each test is one
     recording, seeded exactly as ``loomcap simulate --seed SEED`` does
     (garment seed from ``SeedSequence([seed, subject seed])``, trial
     ``test``, the test's variability from ``[seed, subject seed, test]``).
-    Per test: :meth:`loomcap.garment.VirtualGarment.run`, then the node
-    orientations from the bridge bytes through the thesis method
-    (:func:`node_orientations_from_run`), the mapping from the ruler
-    recording, and :func:`analyse_test` against the optical capture.
+    Per test: :meth:`loomcap.garment.VirtualGarment.run`, its node samples
+    through the node firmware and the simulated on-body bus to bridge bytes
+    (``byte_path="firmware"``, :func:`firmware_bridge`) or the garment's own
+    packetiser's bytes (``"python"``), then the node orientations from those
+    bytes through the thesis method (:func:`node_orientations_from_run`),
+    the mapping from the ruler recording, and :func:`analyse_test` against
+    the optical capture.
 
     Parameters
     ----------
@@ -1801,6 +1917,15 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
         ``progress(done, total, label)`` after each test.
     keep_series : bool
         Keep every test's per-frame data (memory: about 1 MB per test).
+    byte_path : {"firmware", "python"}
+        Where the bridge bytes come from (:data:`BYTE_PATHS`). Default
+        ``"firmware"``, the full byte path: the bus simulation costs about
+        30 ms per 20 s test (under 2 % of the study). With every packet on
+        time both give the same bytes.
+    method : str
+        The orientation method per node, ``"thesis"`` (default) or another
+        method :func:`node_orientations_from_run` accepts (forwarded to it
+        as ``method=``).
 
     Returns
     -------
@@ -1821,6 +1946,10 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
         raise ConfigError("params: the study needs the optical capture (GarmentParams.optical_enabled=True)")
     analysis = AnalysisParams() if analysis is None else analysis
     variability = HumanVariability() if variability is None else variability
+    if byte_path not in BYTE_PATHS:
+        raise ConfigError(f"byte_path: expected one of {', '.join(BYTE_PATHS)}, got {byte_path!r}")
+    if not isinstance(method, str) or not method:
+        raise ConfigError(f"method: expected the name of an orientation method, got {method!r}")
     total = len(chosen) * len(test_numbers)
     bar = None
     report: Callable[[int, int, str], Any] | None = None
@@ -1850,7 +1979,8 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
                 motion = thesis_test(test, skeleton, subject_seed=subject.seed, duration=duration_s, rate=rate_hz,
                                      variability=variability, rng=trial)
                 recording = garment.run(motion, trial=test)
-                row.append(analyse_run(recording, params=analysis, keep_series=keep_series))
+                row.append(_analyse_recording(recording, analysis=analysis, keep_series=keep_series,
+                                              byte_path=byte_path, method=method))
                 done += 1
                 if report is not None:
                     report(done, total, f"{subject.name} test {test}")
@@ -1859,6 +1989,7 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
         if bar is not None:
             bar.close()
     settings = {"seed": int(seed), "duration_s": float(duration_s), "rate_hz": float(rate_hz),
+                "byte_path": byte_path, "method": method,
                 "analysis": analysis.to_dict(), "garment": garment_params.as_dict()}
     return StudyResult.from_results([s.name for s in chosen], test_numbers, rows, settings)
 
@@ -1887,6 +2018,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=20.0, help="seconds per test (default 20)")
     parser.add_argument("--reference", default="first", choices=REFERENCE_MODES,
                         help="reference frame: first (thesis), last, auto")
+    parser.add_argument("--method", default="thesis", choices=ORIENTATION_METHODS,
+                        help="node orientations: thesis (compass angles + gyroscope) or fusion (the fusion "
+                             "filter on v3 packets' raw magnetometer; the garment then sends v3)")
+    parser.add_argument("--byte-path", default="firmware", choices=BYTE_PATHS,
+                        help="bridge bytes from the node firmware on the simulated bus (default) or the "
+                             "garment's own packetiser")
     parser.add_argument("--out", help="write the full result as JSON to this file")
     parser.add_argument("--json", action="store_true", help="print the aggregates as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -1909,8 +2046,15 @@ def _parse_tests(text: str) -> list[int]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the study and print the aggregates beside the thesis's."""
+    method = getattr(args, "method", "thesis")
+    extra: dict[str, Any] = {}
+    if method != "thesis":
+        from loomcap.garment import GarmentParams
+
+        extra = {"method": method, "params": GarmentParams(packet_version=3)}
     study = run_study(args.subjects, _parse_tests(args.tests), seed=args.seed, duration_s=args.duration,
-                      analysis=AnalysisParams(reference=args.reference), progress=not args.no_progress)
+                      analysis=AnalysisParams(reference=args.reference), progress=not args.no_progress,
+                      byte_path=getattr(args, "byte_path", "firmware"), **extra)
     if args.out:
         with open(args.out, "w", encoding="utf-8") as handle:
             handle.write(study.to_json(indent=1))

@@ -45,7 +45,7 @@ __all__ = [
 
 _NODE_LAYOUT, _TRANSACTION_LAYOUT = _core.bus_layouts()
 #: Per-node totals of a run: id, syncs, sent, full_packets, half_packets,
-#: v2_packets, late, dropped, arbitration_lost, nacks, bad_syncs,
+#: v2_packets, v3_packets, late, dropped, arbitration_lost, nacks, bad_syncs,
 #: sensor_errors, max_latency_s (s).
 NODE_DTYPE = np.dtype(_NODE_LAYOUT)
 #: One transaction on the wire: start_s, stop_s, free_s (s), sample,
@@ -178,6 +178,10 @@ def simulate_bus(
     max_write_attempts: int = 3,
     bridge_acknowledges: bool = True,
     log: bool = True,
+    version: int | None = None,
+    magnetometer: Any = None,
+    filter: str = "thesis",
+    declination_rad: float = 0.0,
 ) -> BusResult:
     """Simulate the on-body bus for K sync pulses and N nodes.
 
@@ -222,6 +226,19 @@ def simulate_bus(
         False simulates an absent bridge (every packet NACKed).
     log : bool
         Keep every transaction in :attr:`BusResult.transactions`.
+    version : {1, 2, 3}, optional
+        The nodes' packet version (default 2 when ``v2`` else 1); 3 sends
+        v3 packets (23 B, the raw magnetometer) on a new compass reading.
+    magnetometer : array_like, shape (K, N, 3), int, optional
+        The HMC6343's raw magnetometer of the reading held at each pulse,
+        counts of 0.1 µT, -2000..2000; needed by version 3 and by the
+        fusion filter.
+    filter : {"thesis", "fusion"}
+        The orientation method of v2 nodes: the thesis method, or the
+        fusion filter (``lc_fusion_update``) on their gyroscope,
+        accelerometer and magnetometer counts.
+    declination_rad : float
+        Fusion filter: added to the magnetic heading, rad, east positive.
 
     Returns
     -------
@@ -282,6 +299,18 @@ def simulate_bus(
     if fresh.shape != (k, n):
         raise InputError(f"new_reading: expected shape {(k, n)}, got {fresh.shape}")
     fresh = np.ascontiguousarray(fresh.astype(bool), dtype=np.uint8)
+    chosen = (2 if v2 else 1) if version is None else version
+    if isinstance(chosen, bool) or chosen not in (1, 2, 3):
+        raise ConfigError(f"version must be 1, 2 or 3, got {version!r}")
+    if filter not in ("thesis", "fusion"):
+        raise ConfigError(f"filter must be 'thesis' or 'fusion', got {filter!r}")
+    if not math.isfinite(float(declination_rad)) or abs(float(declination_rad)) > math.pi:
+        raise ConfigError(f"declination_rad must be finite within ±π rad, got {declination_rad!r}")
+    mag = None
+    if magnetometer is not None:
+        mag = _counts(magnetometer, "magnetometer", (k, n, 3), np.int16, -2000, 2000)
+    elif chosen == 3 or (chosen == 2 and filter == "fusion"):
+        raise InputError("magnetometer: version 3 packets and the fusion filter need the raw magnetometer counts")
     scales = NodeScales() if scales is None else scales
     if not isinstance(scales, NodeScales):
         raise ConfigError(f"scales: expected NodeScales, got {type(scales).__name__}")
@@ -291,9 +320,10 @@ def simulate_bus(
         bridge, node_bytes, log_bytes, summary = _core.bus_simulate(
             bytes(ids), gyro, accel, comp, fresh, k, _timing_tuple(profile), rate,
             float(drift_ppm), float(wander_ppm), float(wander_period_s), int(timer_id),
-            int(first_sample) % 256, 2 if v2 else 1, LATE_POLICIES.index(late_policy),
+            int(first_sample) % 256, int(chosen), LATE_POLICIES.index(late_policy),
             int(max_write_attempts), scales.packed(), integration == "plain",
-            float(read_time_s), bool(bridge_acknowledges), log_capacity)
+            float(read_time_s), bool(bridge_acknowledges), log_capacity, mag, filter == "fusion",
+            float(declination_rad))
     except ValueError as error:  # a rule the checks above do not cover
         raise ConfigError(str(error)) from None
     return BusResult(
@@ -322,6 +352,8 @@ def simulate_samples(samples: Any, *, drift_ppm: float = 0.0, **options: Any) ->
 
     if not isinstance(samples, NodeSamples):
         raise InputError(f"samples: expected NodeSamples, got {type(samples).__name__}")
+    if samples.magnetometer is not None:
+        options.setdefault("magnetometer", samples.magnetometer)
     return simulate_bus(samples.gyroscope, samples.accelerometer, samples.compass,
                         samples.new_reading, samples.node_ids, samples.sync_rate_hz,
                         drift_ppm=drift_ppm, timer_id=samples.sync_timer_id,
@@ -333,7 +365,7 @@ def _synthetic(n: int, periods: int, packet_bytes: int) -> tuple[np.ndarray, ...
     accel = np.zeros((periods, n, 3), dtype=np.int16)
     accel[..., 2] = 256
     compass = np.zeros((periods, n, 3), dtype=np.int16)
-    fresh = np.full((periods, n), packet_bytes == network.V1_FULL_PACKET_BYTES)
+    fresh = np.full((periods, n), packet_bytes in (network.V1_FULL_PACKET_BYTES, network.V3_PACKET_BYTES))
     return gyro, accel, compass, fresh
 
 
@@ -343,7 +375,7 @@ def max_nodes(frequency_hz: float, profile: str | network.TimingProfile = "measu
 
     Runs :func:`simulate_bus` with 1, 2, ... nodes (IDs from 0x77 down, so
     that the order comes from arbitration) sending ``packet_bytes``-byte
-    packets (17 v1 full, 11 v1 half, 15 v2) for ``periods`` sync periods,
+    packets (17 v1 full, 11 v1 half, 15 v2, 23 v3) for ``periods`` sync periods,
     until one is late or dropped or a sync pulse leaves after its tick.
     The simulation charges the sync pulse, so this is the refined model's
     floor ``(1/f - t_sync) / t_packet``, one below eq. 4.1c's floor where
@@ -356,7 +388,7 @@ def max_nodes(frequency_hz: float, profile: str | network.TimingProfile = "measu
     frequency_hz : float
         Sync rate, Hz.
     profile : {"measured", "ideal"} or TimingProfile
-    packet_bytes : {17, 11, 15}
+    packet_bytes : {17, 11, 15, 23}
     periods : int
         Sync periods simulated per node count (>= 2).
 
@@ -365,15 +397,17 @@ def max_nodes(frequency_hz: float, profile: str | network.TimingProfile = "measu
     int
     """
     if packet_bytes not in network.PACKET_SIZES:
-        raise ConfigError(f"packet_bytes must be 17, 11 or 15, got {packet_bytes!r}")
+        raise ConfigError(f"packet_bytes must be 17, 11, 15 or 23, got {packet_bytes!r}")
     if isinstance(periods, bool) or int(periods) < 2:
         raise ConfigError(f"periods must be a whole number >= 2, got {periods!r}")
     best = 0
     for n in range(1, MAX_NODES + 1):
         ids = [0x77 - i for i in range(n)]
+        v3 = packet_bytes == network.V3_PACKET_BYTES
         result = simulate_bus(*_synthetic(n, int(periods), packet_bytes), ids, frequency_hz,
                               profile=profile, v2=packet_bytes == network.V2_PACKET_BYTES,
-                              timer_id=0x09, log=False)
+                              timer_id=0x09, log=False, version=3 if v3 else None,
+                              magnetometer=np.zeros((int(periods), n, 3), dtype=np.int16) if v3 else None)
         if not result.fits:
             break
         best = n

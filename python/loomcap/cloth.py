@@ -14,7 +14,12 @@ The garment is loose, so a node is not rigidly fixed to the bone beneath it:
   lag (a first-order response);
 - **buckling**: moving an upper arm in toward the torso pushes the chest
   cloth, rotating and displacing the torso node and the torso marker
-  (:meth:`loomcap.body.Kinematics.upper_arm_inward_angle`).
+  (:meth:`loomcap.body.Kinematics.upper_arm_inward_angle`);
+- **wobble**: the chest cloth under the torso node never holds still. The
+  chest wall rises and falls with breathing, tilting the cloth on it, and a
+  loose shirt shifts slowly on the trunk; both turn the node a little against
+  the torso (and against the torso marker, which the optical system sees on
+  the rigid marker triangle), slowly and all the time.
 
 The optical markers are sewn on the garment too: the wrist markers twist and
 slide with the forearm sleeve, the elbow markers slide with the upper-arm
@@ -55,12 +60,24 @@ __all__ = [
     "ClothMotion",
     "LooseFit",
     "TRUNK_SEGMENTS",
+    "BREATHING_RATE_HZ",
+    "SHIRT_SHIFT_BAND_HZ",
+    "SHIRT_SHIFT_COMPONENTS",
 ]
 
 #: Segments whose nodes are held by the body of the shirt rather than a sleeve.
 TRUNK_SEGMENTS: tuple[str, ...] = ("pelvis", "torso", "head")
 
 _IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+_NAME_FIELDS = ("buckling_nodes", "buckling_markers", "wobble_nodes")
+
+#: Breathing rates a garment's wearer is drawn from (uniform), Hz: 12-20
+#: breaths a minute, an adult at rest.
+BREATHING_RATE_HZ: tuple[float, float] = (0.2, 1.0 / 3.0)
+#: Frequency band of the slow shirt shift's components (uniform), Hz.
+SHIRT_SHIFT_BAND_HZ: tuple[float, float] = (0.02, 0.1)
+#: Sinusoids per axis in the shirt shift.
+SHIRT_SHIFT_COMPONENTS = 4
 _SIDES = ("left", "right")
 
 
@@ -87,10 +104,10 @@ class LooseFitParams:
         rotation vector (in the segment frame) has independent normal
         components of this standard deviation, rad, so the axis is uniformly
         random and the angle Maxwell distributed (median 1.54 sigma, mean
-        1.60 sigma, 90th percentile 2.50 sigma). Default 7°: median 10.8°,
-        one limb node in five beyond 15° and one in twenty-three beyond 20°,
-        so three garments in four have a limb node at 15° or more, as
-        SubjectA's right arm (19.6° and 17.9°, thesis Table A.6).
+        1.60 sigma, 90th percentile 2.50 sigma). Default 4°: median 6.2°,
+        one limb node in ten beyond 10° (assumed; the thesis gives no
+        figure: of the plausible spreads, the one whose study gives wrist
+        errors in the thesis's 55-65 mm, docs/accuracy.md).
     trunk_misalignment_sigma_rad : float
         The same for nodes on the pelvis, torso and head (held flat by the
         shirt's elastic straps), rad. Default 2°.
@@ -138,9 +155,26 @@ class LooseFitParams:
         names the layout does not have are ignored.
     buckling_markers : tuple of str
         Landmarks the push moves (default the torso marker).
+    breathing_rotation_rad : float
+        Amplitude of the breathing tilt of a wobbling node about its
+        segment's lateral (y) axis, rad: a sinusoid at the wearer's breathing
+        rate (drawn per garment in :data:`BREATHING_RATE_HZ`, 12–20 breaths
+        a minute at rest), random phase. Default 0.6° (assumed: quiet
+        breathing lifts the lower chest wall by a few mm, tilting the cloth
+        that spans the 10-15 cm between its hold points; 0.6° is 1.6 mm
+        over 15 cm).
+    shirt_shift_sigma_rad : float
+        RMS per segment axis of the slow shift of a wobbling node's cloth,
+        rad: per axis a sum of :data:`SHIRT_SHIFT_COMPONENTS` sinusoids with
+        frequencies uniform in :data:`SHIRT_SHIFT_BAND_HZ` and random phases
+        (a smooth random rotation of periods 10–50 s, the shirt settling as
+        the wearer moves and breathes). Default 0.8° (assumed).
+    wobble_nodes : tuple of str
+        Names of the layout's nodes that wobble (default the torso node, on
+        the lower front chest); names the layout does not have are ignored.
     """
 
-    misalignment_sigma_rad: float = math.radians(7.0)
+    misalignment_sigma_rad: float = math.radians(4.0)
     trunk_misalignment_sigma_rad: float = math.radians(2.0)
     placement_sigma_m: float = 0.01
     pronation_twist_fraction: float = 0.25
@@ -153,27 +187,31 @@ class LooseFitParams:
     buckling_time_constant_s: float = 0.15
     buckling_nodes: tuple[str, ...] = ("torso",)
     buckling_markers: tuple[str, ...] = ("torso_marker",)
+    breathing_rotation_rad: float = math.radians(0.6)
+    shirt_shift_sigma_rad: float = math.radians(0.8)
+    wobble_nodes: tuple[str, ...] = ("torso",)
 
     def __post_init__(self) -> None:
         owner = "LooseFitParams"
         for f in fields(self):
-            if f.name in ("buckling_nodes", "buckling_markers"):
+            if f.name in _NAME_FIELDS:
                 value = getattr(self, f.name)
                 if isinstance(value, str) or not all(isinstance(v, str) for v in value):
                     raise ConfigError(f"{owner}.{f.name}: expected a tuple of names, got {value!r}")
                 object.__setattr__(self, f.name, tuple(value))
             else:
                 object.__setattr__(self, f.name, _non_negative(owner, f.name, getattr(self, f.name)))
-        if self.misalignment_sigma_rad > math.pi / 4 or self.trunk_misalignment_sigma_rad > math.pi / 4:
+        if max(self.misalignment_sigma_rad, self.trunk_misalignment_sigma_rad, self.breathing_rotation_rad,
+               self.shirt_shift_sigma_rad) > math.pi / 4:
             raise ConfigError(
-                f"{owner}: misalignment sigmas must be at most pi/4 rad (angles in degrees? "
+                f"{owner}: misalignment sigmas and wobble amplitudes must be at most pi/4 rad (angles in degrees? "
                 "convert with math.radians)"
             )
 
     @classmethod
     def off(cls) -> LooseFitParams:
         """A garment that fits like a second skin: every effect off."""
-        return cls(**{f.name: 0.0 for f in fields(cls) if f.name not in ("buckling_nodes", "buckling_markers")})
+        return cls(**{f.name: 0.0 for f in fields(cls) if f.name not in _NAME_FIELDS})
 
     @property
     def enabled(self) -> bool:
@@ -182,6 +220,7 @@ class LooseFitParams:
             self.misalignment_sigma_rad, self.trunk_misalignment_sigma_rad, self.placement_sigma_m,
             self.pronation_twist_fraction, self.elevation_slide_m_per_rad,
             self.buckling_rotation_rad_per_rad, self.buckling_displacement_m_per_rad,
+            self.breathing_rotation_rad, self.shirt_shift_sigma_rad,
         ))
 
     def as_dict(self) -> dict[str, Any]:
@@ -358,6 +397,8 @@ class LooseFit:
         Its angle, rad.
     placement_offset : numpy.ndarray, shape (N, 3)
         Each node's constant displacement, m, segment frame.
+    breathing_rate_hz : numpy.ndarray, shape (N,)
+        Each node's breathing rate, Hz (used by the wobbling nodes).
     """
 
     def __init__(self, layout: GarmentLayout, skeleton: Skeleton, params: LooseFitParams | None = None,
@@ -373,14 +414,29 @@ class LooseFit:
         self.layout = layout
         self.skeleton = skeleton
         n = len(layout.nodes)
-        needs_rng = p.misalignment_sigma_rad > 0 or p.trunk_misalignment_sigma_rad > 0 or p.placement_sigma_m > 0
+        needs_rng = (p.misalignment_sigma_rad > 0 or p.trunk_misalignment_sigma_rad > 0 or p.placement_sigma_m > 0
+                     or p.breathing_rotation_rad > 0 or p.shirt_shift_sigma_rad > 0)
         if rng is not None and not isinstance(rng, np.random.Generator):
             raise ConfigError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
         if needs_rng and rng is None:
-            raise ConfigError("rng: the loose fit's misalignment and placement are random; pass a "
+            raise ConfigError("rng: the loose fit's misalignment, placement and wobble are random; pass a "
                               "numpy.random.Generator (or LooseFitParams.off())")
         unit_rotation = rng.standard_normal((n, 3)) if rng is not None else np.zeros((n, 3))
         unit_place = rng.standard_normal((n, 3)) if rng is not None else np.zeros((n, 3))
+        # the wobble's draws come after the constants', so they leave those unchanged
+        k = SHIRT_SHIFT_COMPONENTS
+        if rng is not None:
+            breath_u, breath_phase = rng.uniform(size=n), rng.uniform(0.0, 2.0 * np.pi, n)
+            shift_u, shift_phase = rng.uniform(size=(n, 3, k)), rng.uniform(0.0, 2.0 * np.pi, (n, 3, k))
+        else:
+            breath_u, breath_phase = np.zeros(n), np.zeros(n)
+            shift_u, shift_phase = np.zeros((n, 3, k)), np.zeros((n, 3, k))
+        low, high = BREATHING_RATE_HZ
+        self.breathing_rate_hz = low + (high - low) * breath_u
+        self._breath_phase = breath_phase
+        low, high = SHIRT_SHIFT_BAND_HZ
+        self._shift_frequency_hz = low + (high - low) * shift_u
+        self._shift_phase = shift_phase
         trunk = np.array([node.segment in TRUNK_SEGMENTS for node in layout.nodes], dtype=bool)
         sigma = np.where(trunk, p.trunk_misalignment_sigma_rad, p.misalignment_sigma_rad)
         rotvec = unit_rotation * sigma[:, None]
@@ -401,6 +457,7 @@ class LooseFit:
             else:
                 self._kind.append(None)
         self._pushed_nodes = np.array([node.name in p.buckling_nodes for node in layout.nodes], dtype=bool)
+        self._wobbling_nodes = np.array([node.name in p.wobble_nodes for node in layout.nodes], dtype=bool)
 
         names = tuple(markers)
         unknown = [m for m in names if m not in skeleton.landmarks]
@@ -450,6 +507,27 @@ class LooseFit:
         axis = kinematics.axis(f"upper_arm_{side}")
         down = quat.rotate(kinematics.orientation_of("torso"), np.array([0.0, 0.0, 1.0]))
         return np.arccos(np.clip(np.sum(axis * down, axis=1), -1.0, 1.0))
+
+    def wobble(self, time_s: Any) -> np.ndarray:
+        """The wobble's rotation vectors (T, N, 3) at times (T,) s, rad, in
+        each node's segment frame: zero for nodes that do not wobble.
+
+        A function of the time alone (no state), so chunks of a recording
+        get exactly the values of the whole.
+        """
+        p = self.params
+        t = np.asarray(time_s, dtype=np.float64).reshape(-1)
+        n = len(self.layout.nodes)
+        out = np.zeros((t.shape[0], n, 3))
+        amplitude = p.shirt_shift_sigma_rad * math.sqrt(2.0 / SHIRT_SHIFT_COMPONENTS)
+        for k in np.flatnonzero(self._wobbling_nodes):  # loop over nodes only
+            out[:, k, 1] = p.breathing_rotation_rad * np.sin(
+                2.0 * np.pi * self.breathing_rate_hz[k] * t + self._breath_phase[k])
+            if amplitude > 0.0:
+                angle = (2.0 * np.pi * t[:, None, None] * self._shift_frequency_hz[k]
+                         + self._shift_phase[k])  # (T, 3, K)
+                out[:, k] += amplitude * np.sin(angle).sum(axis=2)
+        return out
 
     # ------------------------------------------------------------------
 
@@ -520,6 +598,11 @@ class LooseFit:
             turn = _axis_rotation(np.array([1.0, 0.0, 0.0]), push_rotation)
             offset[:, k] = quat.multiply(turn, offset[:, k])
             position[:, k, 1] += push_shift
+        if (p.breathing_rotation_rad > 0.0 or p.shirt_shift_sigma_rad > 0.0) and self._wobbling_nodes.any():
+            wobble = self.wobble(time)
+            for k in np.flatnonzero(self._wobbling_nodes):
+                turn = quat.from_scipy(Rotation.from_rotvec(wobble[:, k])).reshape(t_count, 4)
+                offset[:, k] = quat.multiply(turn, offset[:, k])
 
         mounting = np.broadcast_to(self._mounting, (t_count, n, 4)).reshape(-1, 4)
         rotation = quat.multiply(offset.reshape(-1, 4), mounting).reshape(t_count, n, 4)

@@ -54,7 +54,7 @@ from loomcap import quaternion as quat
 from loomcap.errors import ConfigError, DecodeError
 
 __all__ = ["CompareMapping", "RulerSpec", "load_mapping", "read_optical", "garment_orientations",
-           "garment_mapping", "compare_files", "add_arguments", "run"]
+           "garment_mapping", "recording_mapping", "compare_files", "add_arguments", "run"]
 
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 _RAWLOG_SIGNATURE = b"LCRAWLOG"
@@ -132,7 +132,7 @@ def load_mapping(path: str | os.PathLike[str]) -> CompareMapping:
     try:
         with open(source, "rb") as handle:
             data = tomllib.load(handle)
-    except tomllib.TOMLDecodeError as error:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise _config(source, f"not a TOML file ({error})") from None
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
@@ -297,11 +297,24 @@ def garment_mapping(path: str | os.PathLike[str], mapping: CompareMapping) -> ac
         raise ConfigError(f"{mapping.path}: [ruler] missing: a raw log holds no ruler recording")
     from loomcap.recording import read_recording
 
-    recording = read_recording(source)
+    return recording_mapping(read_recording(source), hint=f"; add [ruler] to {mapping.path}")
+
+
+def recording_mapping(recording, *, hint: str = "") -> accuracy.CoordinateMapping:
+    """The ruler mapping ``q_G→O`` of a :class:`loomcap.recording.Recording`'s
+    own ruler capture: its two markers (back, front; O, mm) and its compass's
+    heading, pitch and roll counts (0.1 deg), as
+    :func:`loomcap.accuracy.ruler_mapping_from_capture` does for a run.
+
+    Raises
+    ------
+    DecodeError
+        The recording holds no ruler capture with a compass (the message
+        names the file; ``hint`` is appended).
+    """
     ruler = recording.ruler
-    if ruler is None or "compass_counts" not in ruler:
-        raise DecodeError(f"{source}: the recording holds no ruler capture with a compass; add [ruler] to "
-                          f"{mapping.path}")
+    if ruler is None or "compass_counts" not in ruler or "positions_mm" not in ruler:
+        raise DecodeError(f"{recording.path}: the recording holds no ruler capture with a compass{hint}")
     positions = np.asarray(ruler["positions_mm"], dtype=float)
     compass = quat.from_heading_pitch_roll(np.radians(np.asarray(ruler["compass_counts"], dtype=float) / 10.0))
     return accuracy.ruler_mapping(positions[:, 0], positions[:, 1], compass)

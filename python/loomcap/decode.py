@@ -114,7 +114,7 @@ def node_tracks(source: str | os.PathLike | rawlog.RawLog) -> dict[int, NodeTrac
             sequence=frames["sequence"][mine].astype(np.int64), receive_time=times[mine].copy())
     return tracks
 _KIND_NAMES = {onbody.KIND_V1_FULL: "v1_full", onbody.KIND_V1_HALF: "v1_half",
-               onbody.KIND_V2: "v2", onbody.KIND_SYNC: "sync"}
+               onbody.KIND_V2: "v2", onbody.KIND_V3: "v3", onbody.KIND_SYNC: "sync"}
 
 
 def detect_format(data: bytes, path: str) -> str:
@@ -150,6 +150,7 @@ def _bus_summary(records: np.ndarray) -> dict[str, Any]:
             "full": int(np.count_nonzero(mine["kind"] == onbody.KIND_V1_FULL)),
             "half": int(np.count_nonzero(mine["kind"] == onbody.KIND_V1_HALF)),
             "v2": int(np.count_nonzero(mine["kind"] == onbody.KIND_V2)),
+            "v3": int(np.count_nonzero(mine["kind"] == onbody.KIND_V3)),
         }
     return {
         "records": int(len(records)),
@@ -231,7 +232,7 @@ def decode_file(path: str | os.PathLike, fmt: str = "auto") -> tuple[dict[str, A
 
 # Units and frames of the bus record fields (onbody.RECORD_DTYPE) in HDF5 files.
 _BUS_UNITS = {
-    "kind": ("1", "1 v1 full, 2 v1 half, 3 v2, 4 sync pulse"),
+    "kind": ("1", "1 v1 full, 2 v1 half, 3 v2, 4 sync pulse, 5 v3"),
     "sample": ("1", "sync pulse count (time = sample / sync rate)"),
     "id": ("1", "node ID (7-bit I2C address)"),
     "gyroscope": ("count", "node (10-bit ADC codes of the LPR530AL outputs x, y, z)"),
@@ -240,6 +241,7 @@ _BUS_UNITS = {
     "pitch": ("0.1 deg", "HMC6343 pitch (NED Z-Y-X)"),
     "roll": ("0.1 deg", "HMC6343 roll (NED Z-Y-X)"),
     "quaternion": ("1/16384", "node quaternion sensor->earth NED (w, x, y, z), Q14 as sent"),
+    "magnetometer": ("0.1 uT", "node (HMC6343 raw magnetometer x, y, z, v3)"),
     "sync_sequence": ("1", "sequence byte of a sync pulse"),
     "sync_source": ("1", "7-bit address of the sync timer"),
 }

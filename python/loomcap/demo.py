@@ -3,7 +3,8 @@
 ``loomcap demo --out DIR`` runs every step of :data:`STEPS` in order; each
 step prints what it found and writes its files under its own folder of
 ``DIR`` (``DIR/network/`` for the network capacity analysis of thesis
-chapter 4, ``DIR/simulate/`` for the virtual garment's recordings).
+chapter 4, ``DIR/simulate/`` for the virtual garment's recordings,
+``DIR/report/`` for the accuracy study of those recordings).
 """
 
 from __future__ import annotations
@@ -62,23 +63,28 @@ def simulate_step(out_dir: Path) -> None:
     simulate.run(parser.parse_args(["--protocol", "thesis", "--out", str(out_dir)]))
 
 
-def report_step(out_dir: Path) -> None:
-    """The accuracy study of thesis chapter 5 on the virtual garment (five
-    subjects, tests 1-8, 20 s each, seed 2011) and its report: index.html,
-    the tables of Appendix A beside the thesis's, the figures, CSV and
-    Markdown."""
-    from loomcap import accuracy, report
+def report_step(out_dir: Path, *, ablation: bool = True) -> None:
+    """The accuracy study of thesis chapter 5 on the recordings the simulate
+    step wrote (``out_dir/../simulate``: their bridge streams, ruler captures
+    and C3D files, so the report describes the files beside it) and its
+    report: index.html, the tables of Appendix A beside the thesis's, the
+    figures, CSV and Markdown; with ``ablation`` also each error source
+    switched off in turn (:mod:`loomcap.ablation`, the study as its
+    baseline). Prints the summary table."""
+    from loomcap import report
 
-    study = accuracy.run_study(progress=True)
-    print(report.format_summary(study))
-    print(f"wrote {report.write_report(study, out_dir)}")
+    parser = argparse.ArgumentParser()
+    report.add_arguments(parser)
+    options = ["--recordings", str(out_dir.parent / "simulate"), "--out", str(out_dir)]
+    report.run(parser.parse_args(options + (["--ablation"] if ablation else [])))
 
 
 #: The demo's steps, run in this order.
 STEPS: list[Step] = [
     Step("network", "Network capacity (thesis chapter 4)", network_step),
     Step("simulate", "The virtual garment: five subjects, the eight tests of Table 5.1", simulate_step),
-    Step("report", "The accuracy study (thesis chapter 5) and its report", report_step),
+    Step("report", "The accuracy study (thesis chapter 5) of those recordings, the ablation and the report",
+         report_step),
 ]
 
 

@@ -759,17 +759,35 @@ def _fixed(dipoles: tuple[tuple[_Vec, _Vec, float], ...] = (),
     return out
 
 
+def _induced(objects: tuple[tuple[_Vec, float], ...], earth: EarthField) -> dict[str, np.ndarray]:
+    """Steel objects magnetised by the earth's field alone, each as a sphere
+    of high permeability of the object's size: moment ``4π a³ B / μ0`` along
+    the earth field B (the limit μ → ∞ of ``4π a³ (μr − 1)/(μr + 2) H``; a
+    single 1 mm steel shell of radius 0.3 m with μr 500-1000 reaches 50-70 %
+    of it, nested shells and frames more). ``objects``: (centre m,
+    equivalent radius m) in W."""
+    if not objects:
+        return {}
+    b_tesla = earth.vector_ut * 1e-6
+    return {
+        "dipole_position_m": np.array([o[0] for o in objects], dtype=float),
+        "dipole_moment_am2": np.array([4.0 * math.pi * o[1] ** 3 * b_tesla / _MU0 for o in objects]),
+        "dipole_radius_m": np.array([o[1] for o in objects], dtype=float),
+    }
+
+
 @dataclass(frozen=True)
 class _Site:
     labels: tuple[str, ...]
     test_points: dict[str, tuple[float, float, float]]
     dipoles: tuple = ()
     rods: tuple = ()
+    induced: tuple = ()
     rebar: bool = False
     furniture: int = 0
 
     def build(self, rng: np.random.Generator, earth: EarthField) -> dict[str, np.ndarray]:
-        parts = [_fixed(self.dipoles, self.rods)]
+        parts = [_fixed(self.dipoles, self.rods), _induced(self.induced, earth)]
         if self.rebar:
             parts.append(_rebar(rng, earth, (0.0, 0.0), _REBAR))
         if self.furniture:
@@ -791,9 +809,21 @@ _BUILDING_A_RODS: tuple = ()
 _LAB_DIPOLES: tuple = (
     # steel floor box in the slab, 0.16 m under the floor, 0.08 m from the
     # capture volume's centre
-    ((0.07, -0.04, 0.16), (0.05, 1.2, -0.5), 0.04),
+    ((0.07, -0.04, 0.16), (0.207, 1.143, -0.61), 0.04),
 )
 _LAB_RODS: tuple = ()
+# Steel at body height beside the capture volume, magnetised by the earth's
+# field (_induced): (centre m, equivalent sphere radius m). The subject stands
+# at the origin facing north (+x); y is east, heights are -z.
+_LAB_INDUCED: tuple = (
+    # the operator's steel equipment cart (capture PC, monitor) in front of
+    # the subject to the left, 1.0 m away, its mass centred 1.0 m high:
+    # 0.3 m (13.9 A m^2)
+    ((0.9, -0.5, -1.0), 0.3),
+    # a steel filing cabinet 1.3 m tall (0.45 x 0.6 m) 1.1 m to the right:
+    # 0.35 m (22 A m^2)
+    ((-0.2, 1.1, -0.65), 0.35),
+)
 
 _SITES: dict[str, _Site] = {}
 _PRESET_SITE = {"outdoors": "outdoors", "building_a_1": "building_a",
@@ -839,9 +869,11 @@ def _define_sites() -> None:
     )
     _SITES["lab"] = _Site(
         labels=("steel floor box under the capture volume's centre",
+                "steel equipment cart 1.0 m in front-left of the subject (body height)",
+                "steel filing cabinet 1.1 m to the subject's right (body height)",
                 "floor slab rebar (random remanence)", "furniture (random)"),
         test_points={"lab": (0.0, 0.0, -0.005)},
-        dipoles=_LAB_DIPOLES, rods=_LAB_RODS, rebar=True, furniture=12,
+        dipoles=_LAB_DIPOLES, rods=_LAB_RODS, induced=_LAB_INDUCED, rebar=True, furniture=12,
     )
 
 

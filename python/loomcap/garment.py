@@ -22,7 +22,9 @@
    ID wins, so it goes first): a v1 full packet (17 B) on a sample where the
    node's compass has a new reading, a half packet (11 B) otherwise, or v2
    packets (15 B) carrying the quaternion the node computes with the
-   thesis method; encoded as the bridge stream (``docs/protocol.md``);
+   thesis method, or v3 (23 B: the v1 full packet and the compass's raw
+   magnetometer) in place of the full packets; encoded as the bridge stream
+   (``docs/protocol.md``);
 6. the optical reference (:mod:`loomcap.optical`) of the thesis's markers,
    sewn on the cloth, and the static recording of the ruler object.
 
@@ -81,7 +83,7 @@ __all__ = [
 GRAVITY_W = np.array([0.0, 0.0, STANDARD_GRAVITY])
 
 #: On-body packet versions the packetiser writes.
-PACKET_VERSIONS = (1, 2)
+PACKET_VERSIONS = (1, 2, 3)
 
 # Keys of the per-source random streams: SeedSequence([seed, key, node id]).
 _KEY_CLOTH = 1
@@ -95,6 +97,11 @@ _KEY_OPTICAL = 8
 _KEY_CALIBRATION = 9
 _KEY_RULER = 10
 _KEY_RULER_COMPASS = 11
+_KEY_MAGNETOMETER = 12
+
+#: µT per count of the HMC6343 raw magnetometer as v3 packets carry it, and the count limit.
+_MAGNETOMETER_UT_PER_COUNT = onbody.MAGNETOMETER_UT_PER_COUNT
+_MAGNETOMETER_COUNT_LIMIT = 2000
 
 
 def _number(owner: str, name: str, value: Any, *, low: float | None = None, strict: bool = False) -> float:
@@ -133,6 +140,12 @@ class GarmentParams:
         and ``hard_iron_offset_ut`` are set per node from ``declination`` and
         the calibration state below; its ``first_reading_delay_s`` from
         ``compass_random_phase``.
+    compass_acceleration : bool
+        The HMC6343 levels its magnetometer with pitch and roll from its own
+        accelerometer, which measures the specific force: during motion the
+        body's acceleration tilts the levelling (thesis section 6.2).
+        Default True. False feeds the compass gravity alone (its tilt then
+        errs only by the part's pitch/roll accuracy), an ablation switch.
     compass_random_phase : bool
         Each compass runs on its own clock: its first reading comes a random
         time in [0, 1 / update rate) after the first sync pulse. Default
@@ -191,7 +204,9 @@ class GarmentParams:
         section 5.2), m in W: level, along the optical frame's x axis, on a
         table at the capture volume's centre. Default (0, 0, -0.74).
     packet_version : int
-        1: v1 full and half packets; 2: v2 packets with the node's quaternion.
+        1: v1 full and half packets; 2: v2 packets with the node's quaternion;
+        3: v3 packets (v1 full plus the raw magnetometer) on a new compass
+        reading, half packets otherwise.
     """
 
     sync_rate_hz: float | None = None
@@ -200,6 +215,7 @@ class GarmentParams:
     gyroscope: Lpr530alParams = field(default_factory=Lpr530alParams)
     compass: Hmc6343Params = field(default_factory=Hmc6343Params)
     compass_random_phase: bool = True
+    compass_acceleration: bool = True
     environment: str = "lab"
     field_disturbance: bool = True
     kinematics_rate_hz: float = 250.0
@@ -235,7 +251,8 @@ class GarmentParams:
                               f"(one of {', '.join(PRESETS)})")
         for name in ("kinematics_rate_hz", "field_rate_hz", "board_hard_iron_sigma_ut", "soft_iron_sigma", "calibration_residual_ut"):
             object.__setattr__(self, name, _number(owner, name, getattr(self, name), low=0.0))
-        for name in ("compass_random_phase", "field_disturbance", "compass_calibrated", "optical_enabled"):
+        for name in ("compass_random_phase", "compass_acceleration", "field_disturbance", "compass_calibrated",
+                     "optical_enabled"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{owner}.{name}: expected True or False, got {getattr(self, name)!r}")
         nodes = self.uncalibrated_nodes
@@ -257,7 +274,7 @@ class GarmentParams:
             raise ConfigError(f"{owner}.ruler_centre_m: expected 3 finite numbers (m in W), got {self.ruler_centre_m!r}")
         object.__setattr__(self, "ruler_centre_m", tuple(float(c) for c in centre))
         if self.packet_version not in PACKET_VERSIONS or isinstance(self.packet_version, bool):
-            raise ConfigError(f"{owner}.packet_version: expected 1 or 2, got {self.packet_version!r}")
+            raise ConfigError(f"{owner}.packet_version: expected 1, 2 or 3, got {self.packet_version!r}")
 
     @classmethod
     def ideal(cls, **changes: Any) -> GarmentParams:
@@ -370,6 +387,10 @@ class NodeSamples:
         −900..900, roll −1800..1800, tenths of a degree.
     new_reading : numpy.ndarray, shape (K, N), bool
         Whether the compass reading is new at that pulse (a full packet).
+    magnetometer : numpy.ndarray, shape (K, N, 3), int16, or None
+        The HMC6343's raw magnetometer of the reading held at each pulse
+        (its "post mag data" answer, hard-iron offset removed), x, y, z in
+        counts of 0.1 µT, −2000..2000 (saturating); None when not simulated.
     """
 
     node_ids: tuple[int, ...]
@@ -381,6 +402,7 @@ class NodeSamples:
     accelerometer: np.ndarray
     compass: np.ndarray
     new_reading: np.ndarray
+    magnetometer: np.ndarray | None = None
 
     @property
     def n_samples(self) -> int:
@@ -408,7 +430,8 @@ class Packetiser:
     Parameters
     ----------
     version : int
-        1 (full/half packets) or 2 (quaternion packets).
+        1 (full/half packets), 2 (quaternion packets) or 3 (v3 packets with
+        the raw magnetometer on a new compass reading, half packets otherwise).
     scales : loomcap.onbody.NodeScales, optional
         The scales the nodes' firmware converts its own counts with (v2);
         default the datasheet's.
@@ -416,7 +439,7 @@ class Packetiser:
 
     def __init__(self, version: int = 1, scales: onbody.NodeScales | None = None) -> None:
         if version not in PACKET_VERSIONS or isinstance(version, bool):
-            raise ConfigError(f"version: expected 1 or 2, got {version!r}")
+            raise ConfigError(f"version: expected 1, 2 or 3, got {version!r}")
         self.version = version
         self.scales = onbody.NodeScales() if scales is None else scales
         self._trackers: dict[int, ThesisTracker] = {}
@@ -446,6 +469,21 @@ class Packetiser:
         packets["pitch"] = compass[..., 1]
         packets["roll"] = compass[..., 2]
         return records.reshape(-1)
+
+    @staticmethod
+    def v3_records(samples: NodeSamples, records: np.ndarray | None = None) -> np.ndarray:
+        """Records (K (1 + N),): as :meth:`v1_records`, with every full
+        packet a v3 packet carrying ``samples.magnetometer``."""
+        if samples.magnetometer is None:
+            raise InputError("samples: v3 packets need NodeSamples.magnetometer (raw magnetometer counts)")
+        k_count, n = samples.n_samples, len(samples.node_ids)
+        grid = (Packetiser.v1_records(samples) if records is None else records).reshape(k_count, n + 1)
+        order = np.argsort(np.asarray(samples.node_ids), kind="stable")
+        packets = grid[:, 1:]
+        new = samples.new_reading[:, order]
+        packets["kind"] = np.where(new, onbody.KIND_V3, onbody.KIND_V1_HALF)
+        packets["magnetometer"] = np.where(new[..., None], samples.magnetometer[:, order], 0)
+        return grid.reshape(-1)
 
     def node_quaternions(self, samples: NodeSamples) -> np.ndarray:
         """(K, N, 4) the orientation each node computes on board (thesis
@@ -485,6 +523,8 @@ class Packetiser:
         records = self.v1_records(samples)
         if self.version == 1:
             return records
+        if self.version == 3:
+            return self.v3_records(samples, records)
         k_count, n = samples.n_samples, len(samples.node_ids)
         order = np.argsort(np.asarray(samples.node_ids), kind="stable")
         q = self.node_quaternions(samples)[:, order]
@@ -572,12 +612,16 @@ class SensorValues:
         (half packets), as the hub sees them.
     quaternion : numpy.ndarray, shape (K, N, 4) or None
         v2 only: the node's quaternion as sent (Q14 / 16384).
+    magnetometer : numpy.ndarray, shape (K, N, 3) or None
+        v3 only: the raw magnetometer as sent, µT; NaN rows where no new
+        reading (half packets).
     """
 
     accelerometer: np.ndarray
     gyroscope: np.ndarray
     compass: np.ndarray
     quaternion: np.ndarray | None = None
+    magnetometer: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -741,12 +785,29 @@ class _Node:
     """One Tier 1 node's parts (and, for a recording, its compass's noise generator)."""
 
     def __init__(self, accelerometer: Adxl345, gyroscope: Lpr530al, compass: Hmc6343, iron: SensorIron,
-                 compass_rng: np.random.Generator | None = None) -> None:
+                 compass_rng: np.random.Generator | None = None,
+                 magnetometer_rng: np.random.Generator | None = None) -> None:
         self.accelerometer = accelerometer
         self.gyroscope = gyroscope
         self.compass = compass
         self.iron = iron
         self.compass_rng = compass_rng
+        self.magnetometer_rng = magnetometer_rng
+
+    def raw_magnetometer(self, times: np.ndarray, reading_time_s: np.ndarray, field_ut: np.ndarray) -> np.ndarray:
+        """(K, 3) int16 counts of 0.1 µT: the field (K, 3) µT at ``times``
+        interpolated to each held reading's instant, minus the stored
+        hard-iron offset, with white noise of ``magnetometer_noise_ut`` per
+        reading (a stream of its own), quantised and saturated at ±2000."""
+        params = self.compass.params
+        instants, held = np.unique(reading_time_s, return_inverse=True)
+        sensed = np.stack([np.interp(instants, times, field_ut[:, axis]) for axis in range(3)], axis=1)
+        if params.magnetometer_noise_ut > 0.0 and self.magnetometer_rng is not None:
+            sensed = sensed + self.magnetometer_rng.normal(0.0, params.magnetometer_noise_ut, sensed.shape)
+        sensed = sensed - np.asarray(params.hard_iron_offset_ut, dtype=float)
+        counts = np.clip(np.rint(sensed / _MAGNETOMETER_UT_PER_COUNT), -_MAGNETOMETER_COUNT_LIMIT,
+                         _MAGNETOMETER_COUNT_LIMIT)
+        return counts[held.reshape(-1)].astype(np.int16)
 
     def compass_from(self, phase_s: float) -> Hmc6343:
         """This compass with its first reading ``phase_s`` after a stretch's
@@ -918,7 +979,8 @@ class VirtualGarment:
             compass = Hmc6343(part.compass.params, compass_rng)
             compass.pitch_roll_offset_rad = part.compass.pitch_roll_offset_rad.copy()
             compass.heading_error_harmonics = part.compass.heading_error_harmonics.copy()
-            out.append(_Node(accelerometer, gyroscope, compass, part.iron, compass_rng))
+            out.append(_Node(accelerometer, gyroscope, compass, part.iron, compass_rng,
+                             self._rng(_KEY_MAGNETOMETER, node.id, 1, int(trial))))
         return out
 
     def run(self, motion: Motion, *, trial: int = 0) -> GarmentRun:
@@ -1034,6 +1096,8 @@ class _Session:
         position = _lerp(native.node_position, index, fraction)
         omega = _lerp(rate, index, fraction)
         force = _rotate_into(q, _lerp(acceleration, index, fraction) - GRAVITY_W)
+        compass_force = force if g.params.compass_acceleration else _rotate_into(q, np.broadcast_to(
+            -GRAVITY_W, force.shape).copy())
         field_world = self._field(native, times)
         field_node = _rotate_into(q, field_world)
         sensed = np.empty_like(field_node)
@@ -1044,6 +1108,7 @@ class _Session:
         gyroscope = np.empty((count, n, 3), dtype=np.uint16)
         accelerometer = np.empty((count, n, 3), dtype=np.int16)
         compass = np.empty((count, n, 3), dtype=np.int16)
+        magnetometer = np.empty((count, n, 3), dtype=np.int16)
         new_reading = np.empty((count, n), dtype=bool)
         for k, node in enumerate(self.nodes):
             accelerometer[:, k] = node.accelerometer.measure(times, force[:, k]).counts
@@ -1051,9 +1116,10 @@ class _Session:
             # the compass keeps its own clock across stretches: its next reading after this
             # stretch's first pulse comes where its phase since the recording's start puts it
             phase = self.start_time + node.compass.params.first_reading_delay_s - float(times[0])
-            reading = node.compass_from(phase).measure(times, force[:, k], sensed[:, k])
+            reading = node.compass_from(phase).measure(times, compass_force[:, k], sensed[:, k])
             compass[:, k] = reading.counts.astype(np.int16)
             new_reading[:, k] = reading.new_reading
+            magnetometer[:, k] = node.raw_magnetometer(times, reading.reading_time_s, sensed[:, k])
         samples = NodeSamples(
             node_ids=g.layout.ids,
             sync_timer_id=g.layout.sync_timer_id,
@@ -1064,6 +1130,7 @@ class _Session:
             accelerometer=accelerometer,
             compass=compass,
             new_reading=new_reading,
+            magnetometer=magnetometer,
         )
         records = self.packetiser.records(samples)
         si = self._si(samples, records)
@@ -1142,17 +1209,20 @@ class _Session:
         k_count, n = samples.n_samples, len(samples.node_ids)
         order = np.argsort(np.asarray(samples.node_ids), kind="stable")
         back = np.argsort(order)
-        v1 = records if self.packetiser.version == 1 else Packetiser.v1_records(samples)
+        v1 = records if self.packetiser.version in (1, 3) else Packetiser.v1_records(samples)
         si = onbody.to_si(v1)
         pick = lambda key, width: si[key].reshape(k_count, n + 1, width)[:, 1:][:, back]  # noqa: E731
-        quaternion = None
+        quaternion = magnetometer = None
         if self.packetiser.version == 2:
             quaternion = onbody.to_si(records)["quaternion"].reshape(k_count, n + 1, 4)[:, 1:][:, back]
+        if self.packetiser.version == 3:
+            magnetometer = pick("magnetometer", 3)
         return SensorValues(
             accelerometer=pick("accelerometer", 3),
             gyroscope=pick("gyroscope", 3),
             compass=pick("compass", 3),
             quaternion=quaternion,
+            magnetometer=magnetometer,
         )
 
     def _optical(self, native: _Native) -> tuple[OpticalCapture, RulerCapture]:

@@ -187,10 +187,12 @@ PROFILES: dict[str, TimingProfile] = {"measured": MEASURED, "ideal": IDEAL}
 V1_FULL_PACKET_BYTES = 17
 V1_HALF_PACKET_BYTES = 11
 V2_PACKET_BYTES = 15
+V3_PACKET_BYTES = 23
 PACKET_SIZES: dict[int, str] = {
     V1_FULL_PACKET_BYTES: "v1 full",
     V1_HALF_PACKET_BYTES: "v1 half",
     V2_PACKET_BYTES: "v2",
+    V3_PACKET_BYTES: "v3",
 }
 #: Data bytes of the sync general call (after its address byte 0x00).
 SYNC_DATA_BYTES = 2
@@ -342,7 +344,7 @@ def packet_time(packet_bytes: Any, profile: str | TimingProfile = "measured") ->
     ----------
     packet_bytes : int or array_like of int, shape (n,)
         Data bytes after the address byte (17 v1 full, 11 v1 half, 15 v2,
-        2 for the sync general call); each >= 1.
+        23 v3, 2 for the sync general call); each >= 1.
     profile : str or TimingProfile
         Timing values, see :func:`byte_time`.
 
@@ -398,14 +400,14 @@ def full_packet_fraction(frequency_hz: Any, compass_rate_hz: float = COMPASS_MAX
 def _mean_packet_time(f: np.ndarray, packet_bytes: Any, timing: TimingProfile,
                       compass_rate_hz: float) -> np.ndarray:
     count = _byte_counts(packet_bytes, "packet size")
-    if np.any(count != V1_FULL_PACKET_BYTES):
+    if np.unique(count).size != 1 or int(np.ravel(count)[0]) not in (V1_FULL_PACKET_BYTES, V3_PACKET_BYTES):
         raise ConfigError(
-            f"model 'mixed' alternates v1 full ({V1_FULL_PACKET_BYTES}-byte) and half "
-            f"({V1_HALF_PACKET_BYTES}-byte) packets: packet size must be "
-            f"{V1_FULL_PACKET_BYTES}, got {packet_bytes!r}"
+            f"model 'mixed' alternates full (v1 {V1_FULL_PACKET_BYTES}-byte or v3 {V3_PACKET_BYTES}-byte) and "
+            f"half ({V1_HALF_PACKET_BYTES}-byte) packets: packet size must be "
+            f"{V1_FULL_PACKET_BYTES} or {V3_PACKET_BYTES}, got {packet_bytes!r}"
         )
     full = np.asarray(full_packet_fraction(f, compass_rate_hz))
-    t_full = float(packet_time(V1_FULL_PACKET_BYTES, timing))
+    t_full = float(packet_time(int(np.ravel(count)[0]), timing))
     t_half = float(packet_time(V1_HALF_PACKET_BYTES, timing))
     return full * t_full + (1.0 - full) * t_half
 
@@ -432,7 +434,8 @@ def on_body_sensors(
       nodes, ``p t_full + (1 - p) t_half`` with ``p`` =
       :func:`full_packet_fraction`. An average, not a guarantee: with
       synchronised nodes the compass periods are all-full, so the worst period
-      is the refined model's. Only for ``packet_bytes = 17``.
+      is the refined model's. Only for ``packet_bytes = 17`` (v1 full) or
+      23 (v3 nodes, whose full updates are v3 packets).
 
     Values are clipped at 0 (a period shorter than the sync pulse carries no
     sensor).

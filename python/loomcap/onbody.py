@@ -1,8 +1,8 @@
 """On-body Tier 1 packets, the sync message, node scales and the bridge stream.
 
-The wire formats are those of ``docs/protocol.md`` sections 1 to 4: the
+The wire formats are those of ``docs/protocol.md`` sections 1 to 4 and 8: the
 on-body packet (version 1 full and half updates, version 2 with a Q14
-quaternion), the sync timer's general call, and the SLIP-framed bridge stream
+quaternion, version 3 with the HMC6343's raw magnetometer), the sync timer's general call, and the SLIP-framed bridge stream
 that carries both to the Tier 2 hub. Every loop over bytes or samples runs in
 the compiled core (``loomcap._core``); this module only checks arguments and
 shapes arrays.
@@ -13,21 +13,22 @@ accepted bridge frame, time on axis 0:
 ========== ========= =========================================================
 field      dtype     meaning
 ========== ========= =========================================================
-kind       u1        1 v1 full, 2 v1 half, 3 v2 (on-body packets), 4 sync pulse
+kind       u1        1 v1 full, 2 v1 half, 3 v2, 5 v3 (on-body packets), 4 sync pulse
 sample     u8        sync pulses seen so far, missed pulses counted
 id         u1        node ID (its 7-bit I2C address), packets only
 gyroscope  (3,) u2   raw 10-bit ADC counts x, y, z (v1)
 accelerometer (3,) i2 raw ADXL345 counts x, y, z
-heading    u2        tenths of a degree, 0..3600 (v1 full)
-pitch      i2        tenths of a degree, -900..900 (v1 full)
-roll       i2        tenths of a degree, -1800..1800 (v1 full)
+heading    u2        tenths of a degree, 0..3600 (v1 full, v3)
+pitch      i2        tenths of a degree, -900..900 (v1 full, v3)
+roll       i2        tenths of a degree, -1800..1800 (v1 full, v3)
 quaternion (4,) i2   w, x, y, z in Q14, 16384 = 1 (v2)
+magnetometer (3,) i2 HMC6343 x, y, z in counts of 0.1 µT, -2000..2000 (v3)
 sync_sequence u1     sequence number of a sync pulse
 sync_source u1       7-bit address of the sync timer node
 ========== ========= =========================================================
 
 Fields a record's kind does not carry are zero. :func:`to_si` turns records
-into SI units (m/s², rad/s, rad) with per-node :class:`NodeScales`.
+into SI units (m/s², rad/s, rad, µT) with per-node :class:`NodeScales`.
 """
 
 from __future__ import annotations
@@ -47,7 +48,9 @@ __all__ = [
     "KIND_V1_FULL",
     "KIND_V1_HALF",
     "KIND_V2",
+    "KIND_V3",
     "KIND_SYNC",
+    "MAGNETOMETER_UT_PER_COUNT",
     "RECORD_DTYPE",
     "PACKET_SIZES",
     "NodeScales",
@@ -67,11 +70,15 @@ KIND_V1_FULL = 1  #: 17-byte full update: gyroscope, accelerometer, compass
 KIND_V1_HALF = 2  #: 11-byte half update: gyroscope, accelerometer
 KIND_V2 = 3  #: 15-byte packet: quaternion computed on the node, accelerometer
 KIND_SYNC = 4  #: a sync pulse (record kind only; not an on-body packet)
+KIND_V3 = 5  #: 23-byte packet: v1 full, then the HMC6343's raw magnetometer
 
 #: Bytes of each on-body packet kind on the wire.
-PACKET_SIZES = {KIND_V1_FULL: 17, KIND_V1_HALF: 11, KIND_V2: 15}
+PACKET_SIZES = {KIND_V1_FULL: 17, KIND_V1_HALF: 11, KIND_V2: 15, KIND_V3: 23}
 
-_KIND_NAMES = {"v1_full": KIND_V1_FULL, "v1_half": KIND_V1_HALF, "v2": KIND_V2}
+#: Scale of the v3 magnetometer fixed by the protocol, µT per count (1 mG).
+MAGNETOMETER_UT_PER_COUNT = 0.1
+
+_KIND_NAMES = {"v1_full": KIND_V1_FULL, "v1_half": KIND_V1_HALF, "v2": KIND_V2, "v3": KIND_V3}
 
 #: numpy dtype of one bridge record, laid out exactly as the C struct.
 RECORD_DTYPE = np.dtype(_core.onbody_record_layout())
@@ -208,7 +215,7 @@ def _kind_number(kind: Any) -> int:
             raise EncodeError(f"unknown packet kind {kind!r}: use one of {sorted(_KIND_NAMES)}")
         return _KIND_NAMES[kind]
     if isinstance(kind, bool) or not isinstance(kind, (int, np.integer)) or int(kind) not in PACKET_SIZES:
-        raise EncodeError(f"unknown packet kind {kind!r}: use 1 (v1_full), 2 (v1_half) or 3 (v2)")
+        raise EncodeError(f"unknown packet kind {kind!r}: use 1 (v1_full), 2 (v1_half), 3 (v2) or 5 (v3)")
     return int(kind)
 
 
@@ -222,13 +229,15 @@ def encode_packet(
     pitch: int = 0,
     roll: int = 0,
     quaternion: Sequence[int] = (16384, 0, 0, 0),
+    magnetometer: Sequence[int] = (0, 0, 0),
 ) -> bytes:
     """Encodes one on-body packet from raw integers.
 
     Parameters
     ----------
     kind : int or str
-        1 or ``"v1_full"`` (17 bytes), 2 or ``"v1_half"`` (11 bytes), 3 or ``"v2"`` (15 bytes).
+        1 or ``"v1_full"`` (17 bytes), 2 or ``"v1_half"`` (11 bytes), 3 or ``"v2"`` (15 bytes),
+        5 or ``"v3"`` (23 bytes).
     id : int
         Node ID, its 7-bit I2C address, 0x09..0x77.
     gyroscope : (3,) int
@@ -236,14 +245,16 @@ def encode_packet(
     accelerometer : (3,) int
         ADXL345 counts x, y, z, -4096..4095.
     heading, pitch, roll : int
-        Compass angles in tenths of a degree: 0..3600, -900..900, -1800..1800 (v1 full only).
+        Compass angles in tenths of a degree: 0..3600, -900..900, -1800..1800 (v1 full and v3).
     quaternion : (4,) int
         w, x, y, z in Q14 (16384 = 1.0), of unit norm within 2 % (v2 only).
+    magnetometer : (3,) int
+        HMC6343 raw magnetometer x, y, z in counts of 0.1 µT, -2000..2000 (v3 only).
 
     Returns
     -------
     bytes
-        The packet, 17, 11 or 15 bytes.
+        The packet, 17, 11, 15 or 23 bytes.
 
     Raises
     ------
@@ -251,13 +262,13 @@ def encode_packet(
         Naming the field outside its legal range.
     """
     return _core.onbody_encode(_kind_number(kind), id, gyroscope, accelerometer, heading, pitch,
-                               roll, quaternion)
+                               roll, quaternion, magnetometer)
 
 
 
 
 def decode_packet(data: bytes) -> dict[str, Any]:
-    """Decodes one on-body packet; its length (17, 11 or 15) selects the kind.
+    """Decodes one on-body packet; its length (17, 11, 15 or 23) selects the kind.
 
     Parameters
     ----------
@@ -268,7 +279,8 @@ def decode_packet(data: bytes) -> dict[str, Any]:
     -------
     dict
         ``kind``, ``id``, ``gyroscope`` (3 ints), ``accelerometer`` (3 ints),
-        ``heading``, ``pitch``, ``roll``, ``quaternion`` (4 ints), raw as in
+        ``heading``, ``pitch``, ``roll``, ``quaternion`` (4 ints), ``magnetometer``
+        (3 ints), raw as in
         :func:`encode_packet`; fields the kind does not carry are zero.
 
     Raises
@@ -276,10 +288,11 @@ def decode_packet(data: bytes) -> dict[str, Any]:
     DecodeError
         For a wrong length, reserved bits set or a field out of its legal range.
     """
-    kind, node, gyroscope, accelerometer, heading, pitch, roll, quaternion = _core.onbody_decode(
+    kind, node, gyroscope, accelerometer, heading, pitch, roll, quaternion, magnetometer = _core.onbody_decode(
         byte_buffer(data, "on-body packet"))
     return {"kind": kind, "id": node, "gyroscope": gyroscope, "accelerometer": accelerometer,
-            "heading": heading, "pitch": pitch, "roll": roll, "quaternion": quaternion}
+            "heading": heading, "pitch": pitch, "roll": roll, "quaternion": quaternion,
+            "magnetometer": magnetometer}
 
 
 def encode_sync(timer_address: int, sequence: int) -> bytes:
@@ -498,8 +511,9 @@ def to_si(records: Any, scales: ScalesArgument = None, *, degrees: bool = False)
         ``accelerometer`` (N, 3) m/s²; ``gyroscope`` (N, 3) rad/s (NaN rows
         for v2 packets); ``compass`` (N, 3) heading in [0, 2 pi), pitch, roll
         in rad (NaN rows where a record has no compass); ``quaternion``
-        (N, 4) w, x, y, z as sent (NaN rows where absent). Sync records are
-        NaN everywhere.
+        (N, 4) w, x, y, z as sent (NaN rows where absent); ``magnetometer``
+        (N, 3) x, y, z in µT (NaN rows except for v3 packets). Sync records
+        are NaN everywhere.
 
     Raises
     ------
@@ -517,6 +531,7 @@ def to_si(records: Any, scales: ScalesArgument = None, *, degrees: bool = False)
         "gyroscope": si[:, 3:6],
         "compass": si[:, 6:9],
         "quaternion": si[:, 9:13],
+        "magnetometer": si[:, 13:16],
     }
     if degrees:
         out["gyroscope"] = np.degrees(out["gyroscope"])

@@ -55,7 +55,7 @@ __all__ = [
     "encode_records",
 ]
 
-KIND_ONBODY_PACKET = 1  #: an on-body packet as sent on the bus: 11, 15 or 17 bytes
+KIND_ONBODY_PACKET = 1  #: an on-body packet as sent on the bus: 11, 15, 17 or 23 bytes
 KIND_SYNC = 2  #: the 2 data bytes of a sync message
 KIND_UNDECODABLE = 3  #: bytes the hub received but could not decode: 1..255 bytes
 KIND_EVENT = 4  #: UTF-8 text such as a health note: 1..255 bytes
@@ -286,7 +286,7 @@ def encode_record(kind: int, payload: bytes | bytearray | memoryview | str, time
     kind : int
         ``KIND_*``.
     payload : bytes-like, or str for ``KIND_EVENT``
-        11, 15 or 17 bytes (packet), 2 (sync), 1..255 (undecodable, event),
+        11, 15, 17 or 23 bytes (packet), 2 (sync), 1..255 (undecodable, event),
         11 or 21 (off-body frame).
     time_ns : int
         Receive time in ns since the log start, 0..2**64-1.
@@ -415,7 +415,9 @@ class RawLogWriter:
 
     Each ``write*`` call encodes the record completely and then writes and
     flushes it, so that a crash loses at most the record being written; the
-    reader reports such a partial record as ``truncated_tail``.
+    reader reports such a partial record as ``truncated_tail``. A write that
+    fails (``OSError``: a full disk, a file-size limit) is cut off the file
+    again before the error is raised, so the log ends with a whole record.
 
     Parameters
     ----------
@@ -444,7 +446,9 @@ class RawLogWriter:
             start_time_ns = _time.time_ns()
         header = encode_header(start_time_ns)
         self.start_time_ns = int(start_time_ns)
-        self._file = open(self.path, "wb" if overwrite else "xb")
+        # Unbuffered: every record reaches the file with its write() call, and
+        # nothing is held back that a later flush could write after a failure.
+        self._file = open(self.path, "wb" if overwrite else "xb", buffering=0)
         self.records_written = 0
         self.bytes_written = 0
         self._emit(header)
@@ -452,8 +456,20 @@ class RawLogWriter:
     def _emit(self, data: bytes) -> None:
         if self._file is None:
             raise EncodeError(f"{self.path}: the raw log writer is closed")
-        self._file.write(data)
-        self._file.flush()
+        view = memoryview(data)
+        try:
+            while view:
+                view = view[self._file.write(view):]
+        except OSError:
+            # A full disk (ENOSPC) or a file-size limit (EFBIG): the part of this
+            # write that reached the file is cut off again, so the log still ends
+            # with its last whole record; the error goes to the caller.
+            try:
+                os.ftruncate(self._file.fileno(), self.bytes_written)
+                self._file.seek(self.bytes_written)
+            except OSError:
+                pass
+            raise
         if self._fsync:
             os.fsync(self._file.fileno())
         self.bytes_written += len(data)
@@ -479,7 +495,7 @@ class RawLogWriter:
         self.records_written += 1
 
     def write_packet(self, packet: bytes, time: float | None = None, *, time_ns: int | None = None) -> None:
-        """Appends an on-body packet exactly as sent on the bus (11, 15 or 17 bytes)."""
+        """Appends an on-body packet exactly as sent on the bus (11, 15, 17 or 23 bytes)."""
         self.write(KIND_ONBODY_PACKET, packet, time, time_ns=time_ns)
 
     def write_sync(self, message: bytes, time: float | None = None, *, time_ns: int | None = None) -> None:

@@ -18,7 +18,11 @@ opened at which the chunk holding its last byte was read. The records of a
 chunk are written with one write and flushed at once (so a ``kill -9`` loses
 at most the chunk being written, never more than 0.1 s of data), and the
 file is ``fsync``-ed once a second. A dropped or refused TCP link is
-reconnected with exponential backoff (0.1 s doubling to 5 s). SIGINT or
+reconnected with exponential backoff (0.1 s doubling to 5 s); so is a TCP
+link on which nothing arrived for ``--stall S`` s (default 5 s: a link dead
+without a FIN or RST). A write that fails (a full disk, a file-size limit)
+stops the recording with exit status 1 and one line on stderr; the file
+ends with its last whole record (``docs/reliability.md``). SIGINT or
 SIGTERM (or ``--duration S``) stops the recording cleanly: the bytes the
 decoder still holds are written as kind 3, and a summary line goes to stderr
 (``--json``: a JSON summary on stdout).
@@ -27,6 +31,7 @@ decoder still holds are written as kind 3, and a summary line goes to stderr
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import select
@@ -42,15 +47,19 @@ from typing import Any, Callable
 import numpy as np
 
 from loomcap import offbody, rawlog
-from loomcap.errors import ConfigError, InputError
+from loomcap.errors import ConfigError, InputError, LoomcapError
 
-__all__ = ["Recorder", "RecordSummary", "record", "parse_host_port", "add_arguments", "run"]
+__all__ = ["Recorder", "RecordSummary", "RecordingWriteError", "record", "parse_host_port", "add_arguments", "run"]
 
 _BACKOFF_FIRST_S = 0.1
 _BACKOFF_MAX_S = 5.0
 _POLL_S = 0.05  # longest wait in the receive loop, s
 _FSYNC_INTERVAL_S = 1.0
+#: A TCP link silent this long is taken for dead and reconnected, s.
+DEFAULT_STALL_S = 5.0
 _CHUNK = 65536
+# A full disk, a file-size limit, a quota, a read-only or failing file system.
+_WRITE_ERRNOS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EIO}
 BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 
 
@@ -60,6 +69,11 @@ def parse_host_port(text: str) -> tuple[str, int]:
     if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
         raise ConfigError(f"--tcp: expected HOST:PORT with a port 1..65535, got {text!r}")
     return host.strip("[]"), int(port)
+
+
+class RecordingWriteError(LoomcapError):
+    """The recording cannot be written (a full disk, a file-size limit, an I/O
+    error). The file ends with its last whole record and stays readable."""
 
 
 @dataclass
@@ -86,7 +100,8 @@ class RecordSummary:
     duration_s : float
         Wall-clock time from opening the log to the stop, s.
     stop_reason : str
-        ``end of input``, ``SIGINT``, ``SIGTERM``, ``duration`` or ``stopped``.
+        ``end of input``, ``SIGINT``, ``SIGTERM``, ``duration``, ``stopped``
+        or ``write error``.
     """
 
     path: str
@@ -137,11 +152,40 @@ class Recorder:
                  start_time_ns: int | None = None) -> None:
         self.version = offbody._check_version(version)
         self._size = offbody.FRAME_SIZE[self.version]
-        self.writer = rawlog.RawLogWriter(path, overwrite=overwrite, start_time_ns=start_time_ns)
+        try:
+            self.writer = rawlog.RawLogWriter(path, overwrite=overwrite, start_time_ns=start_time_ns)
+        except OSError as error:
+            if error.errno not in _WRITE_ERRNOS:
+                raise
+            raise RecordingWriteError(f"{path}: cannot write the raw log header ({error.strerror or error})") from None
         self.summary = RecordSummary(path=str(path), version=self.version)
         self._opened = time.monotonic()
         self._last_sync = self._opened
+        self.write_error: OSError | None = None
         self._reset_link()
+
+    def _guarded(self, write: Callable[[], None]) -> None:
+        """Runs one write of the log; a failed write stops the recording.
+
+        The writer has cut the failed write off the file, so the log ends
+        with a whole record. A last event saying why is tried (it fits when
+        the cut made room) and :class:`RecordingWriteError` is raised; every
+        later write raises it at once."""
+        if self.write_error is None:
+            try:
+                write()
+                return
+            except OSError as error:
+                self.write_error = error
+                try:
+                    self.writer.write_event(f"recording stopped: cannot write ({error.strerror or error})")
+                    self.summary.records += 1
+                except OSError:
+                    pass
+        error = self.write_error
+        raise RecordingWriteError(
+            f"{self.writer.path}: cannot write ({error.strerror or error}) after {self.writer.bytes_written} "
+            f"bytes; the recording ends with its last whole record") from None
 
     def _reset_link(self) -> None:
         self._decoder = offbody.StreamDecoder(self.version)
@@ -188,7 +232,7 @@ class Recorder:
                                 np.full(len(starts), rawlog.KIND_OFFBODY_FRAME)))[order]
         lengths = np.concatenate((piece_len, np.full(len(starts), size)))[order]
         payload = bytes(self._held[:end])
-        self.writer.write_records(kinds, payload, lengths, time_ns=int(time_ns))
+        self._guarded(lambda: self.writer.write_records(kinds, payload, lengths, time_ns=int(time_ns)))
         self.summary.frames += len(starts)
         self.summary.undecodable_bytes += int(piece_len.sum())
         self.summary.records += len(kinds)
@@ -205,21 +249,31 @@ class Recorder:
     def event(self, text: str) -> None:
         """Writes a kind 4 event (UTF-8, at most 255 bytes; longer text is cut)."""
         data = text.encode("utf-8")[:rawlog.MAX_PAYLOAD].decode("utf-8", errors="ignore")
-        self.writer.write_event(data)
+        self._guarded(lambda: self.writer.write_event(data))
         self.summary.records += 1
 
     def maybe_sync(self, force: bool = False) -> None:
         """``fsync`` the file when a second has passed since the last (or when ``force``)."""
         now = time.monotonic()
         if force or now - self._last_sync >= _FSYNC_INTERVAL_S:
-            self.writer.sync()
+            self._guarded(self.writer.sync)
             self._last_sync = now
 
     def close(self, reason: str = "stopped") -> RecordSummary:
         """Writes what is held, fsyncs and closes; returns the summary."""
         if self.writer._file is not None:
-            self.end_of_link()
-            self.maybe_sync(force=True)
+            if self.write_error is None:
+                try:
+                    self.end_of_link()
+                except RecordingWriteError:
+                    pass
+            if self.write_error is None:
+                try:
+                    self.maybe_sync(force=True)
+                except RecordingWriteError:
+                    pass
+            if self.write_error is not None:
+                reason = "write error"
             self.writer.close()
             self.summary.duration_s = time.monotonic() - self._opened
             self.summary.stop_reason = reason
@@ -253,8 +307,15 @@ class _Stop:
 _AGAIN = object()  # a read that found nothing yet (non-blocking socket)
 
 
-def _pump(recorder: Recorder, stop: _Stop, fileno: int, read: Callable[[], Any]) -> bool:
-    """Receives until the link ends (returns True) or a stop is asked for (False)."""
+class _Stalled(Exception):
+    """No byte arrived for the stall time: the link is taken for dead."""
+
+
+def _pump(recorder: Recorder, stop: _Stop, fileno: int, read: Callable[[], Any],
+          stall_s: float | None = None) -> bool:
+    """Receives until the link ends (returns True) or a stop is asked for (False);
+    raises _Stalled when nothing arrived for ``stall_s`` s."""
+    last = time.monotonic()
     while stop.check() is None:
         ready, _, _ = select.select([fileno], [], [], _POLL_S)
         if ready:
@@ -264,11 +325,15 @@ def _pump(recorder: Recorder, stop: _Stop, fileno: int, read: Callable[[], Any])
             if not chunk:
                 return True
             recorder.feed(chunk)
+            last = time.monotonic()
+        elif stall_s and time.monotonic() - last >= stall_s:
+            raise _Stalled()
         recorder.maybe_sync()
     return False
 
 
-def _record_tcp(recorder: Recorder, stop: _Stop, host: str, port: int, quiet: bool) -> str:
+def _record_tcp(recorder: Recorder, stop: _Stop, host: str, port: int, quiet: bool,
+                stall_s: float | None = None) -> str:
     backoff = _BACKOFF_FIRST_S
     while stop.check() is None:
         try:
@@ -299,7 +364,12 @@ def _record_tcp(recorder: Recorder, stop: _Stop, host: str, port: int, quiet: bo
                     reason = error.strerror or str(error)
                     return b""
 
-            ended = _pump(recorder, stop, sock.fileno(), read)
+            try:
+                ended = _pump(recorder, stop, sock.fileno(), read, stall_s)
+            except _Stalled:
+                # A link that died without a FIN or RST (a cable pulled, a peer
+                # gone): motion_capture sends every sync interval while it runs.
+                ended, reason = True, f"no data for {stall_s:g} s"
         finally:
             sock.close()
         recorder.end_of_link()
@@ -354,7 +424,7 @@ def _record_file(recorder: Recorder, stop: _Stop, path: str) -> str:
 def record(out: str | os.PathLike, *, tcp: str | None = None, serial_port: str | None = None,
            file: str | os.PathLike | None = None, version: int = 2, baud: int = 115200,
            duration_s: float | None = None, overwrite: bool = False, stop: threading.Event | None = None,
-           quiet: bool = True) -> RecordSummary:
+           quiet: bool = True, stall_s: float | None = DEFAULT_STALL_S) -> RecordSummary:
     """Records one off-body link into the raw log ``out``.
 
     Exactly one source: ``tcp`` ("HOST:PORT", connect out and reconnect),
@@ -371,6 +441,9 @@ def record(out: str | os.PathLike, *, tcp: str | None = None, serial_port: str |
         Set it to stop the recording from another thread.
     quiet : bool
         Do not report link events on stderr.
+    stall_s : float or None
+        ``tcp`` only: a connection on which nothing arrived for this many
+        seconds is closed as lost and reconnected (None or 0: never).
 
     Returns
     -------
@@ -381,6 +454,8 @@ def record(out: str | os.PathLike, *, tcp: str | None = None, serial_port: str |
         raise ConfigError("give exactly one source: --tcp HOST:PORT, --serial PORT or --file FILE")
     if duration_s is not None and not (float(duration_s) > 0 and np.isfinite(duration_s)):
         raise ConfigError(f"--duration: must be a positive number of seconds, got {duration_s!r}")
+    if stall_s is not None and not (float(stall_s) >= 0 and np.isfinite(stall_s)):
+        raise ConfigError(f"--stall: must be a number of seconds >= 0, got {stall_s!r}")
     if int(baud) not in BAUD_RATES:
         raise ConfigError(f"--baud: one of {', '.join(map(str, BAUD_RATES))} bit/s, got {baud!r}")
     host_port = parse_host_port(tcp) if tcp is not None else None
@@ -391,7 +466,7 @@ def record(out: str | os.PathLike, *, tcp: str | None = None, serial_port: str |
     reason = "stopped"
     try:
         if host_port is not None:
-            reason = _record_tcp(recorder, state, host_port[0], host_port[1], quiet)
+            reason = _record_tcp(recorder, state, host_port[0], host_port[1], quiet, stall_s or None)
         elif serial_port is not None:
             reason = _record_serial(recorder, state, serial_port, int(baud))
         else:
@@ -413,6 +488,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--baud", type=int, default=115200, help="serial speed, bit/s (default 115200)")
     parser.add_argument("--frame", choices=("v1", "v2"), default="v2", help="off-body frame version (default v2)")
     parser.add_argument("--duration", metavar="S", type=float, help="stop after S seconds")
+    parser.add_argument("--stall", metavar="S", type=float, default=DEFAULT_STALL_S,
+                        help=f"--tcp: reconnect after S seconds without data (default {DEFAULT_STALL_S:g}; 0: never)")
     parser.add_argument("--force", action="store_true", help="overwrite an existing OUT")
     parser.add_argument("--quiet", action="store_true", help="no link events on stderr")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
@@ -432,7 +509,10 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"{args.out}: exists; give --force to overwrite it")
         summary = record(args.out, tcp=args.tcp, serial_port=args.serial, file=args.file,
                          version=1 if args.frame == "v1" else 2, baud=args.baud, duration_s=args.duration,
-                         overwrite=args.force, stop=stop, quiet=args.quiet)
+                         overwrite=args.force, stop=stop, quiet=args.quiet, stall_s=args.stall)
+    except RecordingWriteError as error:  # a runtime I/O error, as the hub's exit status 1
+        print(f"loomcap record: error: {error}", file=sys.stderr)
+        return 1
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)

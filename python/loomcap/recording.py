@@ -323,6 +323,9 @@ class Recording:
         return float(self.attributes["sync_rate_hz"])
 
 
+_MAX_INFLATION = 1032  # the largest expansion of deflate (gzip), bytes out per byte in
+
+
 def _fail(path: Path, what: str) -> DecodeError:
     return DecodeError(f"{path}: {what}")
 
@@ -368,6 +371,13 @@ def _datasets(path: Path, group, expected: Mapping[str, Any] | None, units: dict
         dataset = group[name]
         if not isinstance(dataset, h5py.Dataset):
             raise _fail(path, f"{group.name}/{name} is not a dataset")
+        # Bounded memory: a dataset expands to at most what its stored bytes
+        # inflate to (deflate: 1032:1); one declaring more (unwritten chunks
+        # read as fill values) is refused before it is read.
+        declared = int(dataset.size) * int(dataset.dtype.itemsize)
+        stored = int(dataset.id.get_storage_size())
+        if declared > _MAX_INFLATION * stored + 65536:
+            raise _fail(path, f"dataset {group.name}/{name} declares {declared} bytes but stores only {stored}")
         out[name] = dataset[()]
         key = f"{group.name.lstrip('/')}/{name}"
         units[key] = _attr(dataset.attrs.get("units", ""))
@@ -416,41 +426,53 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         handle = h5py.File(source, "r")
     except OSError:
         raise _fail(source, "not a loomcap recording (not an HDF5 file)") from None
-    with handle as f:
-        marker = _attr(f.attrs.get("format", None))
-        if marker != FORMAT:
-            raise _fail(source, f"not a loomcap recording (an HDF5 file whose 'format' attribute is "
-                                f"{marker!r}, not {FORMAT!r})")
-        version = _attr(f.attrs.get("format_version", None))
-        if not isinstance(version, int) or version != FORMAT_VERSION:
-            raise _fail(source, f"unsupported recording version {version!r} (this loomcap reads "
-                                f"version {FORMAT_VERSION})")
-        attributes: dict[str, Any] = {}
-        for key in f.attrs:
-            value = _attr(f.attrs[key])
-            if key in ("node_names", "segment_names", "marker_names", "metadata"):
-                value = _json_attr(source, f, key)
-            attributes[key] = value
-        for key in ("node_ids", "node_names", "marker_names", "sync_rate_hz", "metadata"):
-            if key not in attributes:
-                raise _fail(source, f"root attribute {key!r} is missing")
-        units: dict[str, str] = {}
-        frames: dict[str, str] = {}
-        truth = _datasets(source, _group(source, f, "truth"), _TRUTH, units, frames)
-        sensors = _group(source, f, "sensors")
-        times = _datasets(source, sensors, {"time_s": None, "nominal_time_s": None}, units, frames)
-        counts = _datasets(source, _group(source, sensors, "counts"), _COUNTS, units, frames)
-        si = _datasets(source, _group(source, sensors, "si"), _SI, units, frames, optional=("quaternion",))
-        packets = _datasets(source, _group(source, f, "packets"), {"bridge": None}, units, frames)
-        optical_group = _group(source, f, "optical")
-        optical = (_capture_dict(source, optical_group["markers"], units, frames)
-                   if "markers" in optical_group else None)
-        ruler = (_capture_dict(source, optical_group["ruler"], units, frames)
-                 if "ruler" in optical_group else None)
-        layout = _json_attr(source, _group(source, f, "layout"), "json")
-        params_group = _group(source, f, "params")
-        params = _json_attr(source, params_group, "json")
-        skeleton = _json_attr(source, params_group, "skeleton")
+    try:
+        with handle as f:
+            return _read_open(source, f)
+    except DecodeError:
+        raise
+    except (OSError, KeyError, RuntimeError, ValueError, TypeError, AttributeError, IndexError) as error:
+        # HDF5 reports damaged object headers, B-trees and chunks only when they are read.
+        what = " ".join(str(error).split()) or type(error).__name__
+        raise _fail(source, f"damaged HDF5 recording ({what})") from None
+
+
+def _read_open(source: Path, f) -> Recording:
+    """The recording in the open HDF5 file ``f``."""
+    marker = _attr(f.attrs.get("format", None))
+    if marker != FORMAT:
+        raise _fail(source, f"not a loomcap recording (an HDF5 file whose 'format' attribute is "
+                            f"{marker!r}, not {FORMAT!r})")
+    version = _attr(f.attrs.get("format_version", None))
+    if not isinstance(version, int) or version != FORMAT_VERSION:
+        raise _fail(source, f"unsupported recording version {version!r} (this loomcap reads "
+                            f"version {FORMAT_VERSION})")
+    attributes: dict[str, Any] = {}
+    for key in f.attrs:
+        value = _attr(f.attrs[key])
+        if key in ("node_names", "segment_names", "marker_names", "metadata"):
+            value = _json_attr(source, f, key)
+        attributes[key] = value
+    for key in ("node_ids", "node_names", "marker_names", "sync_rate_hz", "metadata"):
+        if key not in attributes:
+            raise _fail(source, f"root attribute {key!r} is missing")
+    units: dict[str, str] = {}
+    frames: dict[str, str] = {}
+    truth = _datasets(source, _group(source, f, "truth"), _TRUTH, units, frames)
+    sensors = _group(source, f, "sensors")
+    times = _datasets(source, sensors, {"time_s": None, "nominal_time_s": None}, units, frames)
+    counts = _datasets(source, _group(source, sensors, "counts"), _COUNTS, units, frames)
+    si = _datasets(source, _group(source, sensors, "si"), _SI, units, frames, optional=("quaternion",))
+    packets = _datasets(source, _group(source, f, "packets"), {"bridge": None}, units, frames)
+    optical_group = _group(source, f, "optical")
+    optical = (_capture_dict(source, optical_group["markers"], units, frames)
+               if "markers" in optical_group else None)
+    ruler = (_capture_dict(source, optical_group["ruler"], units, frames)
+             if "ruler" in optical_group else None)
+    layout = _json_attr(source, _group(source, f, "layout"), "json")
+    params_group = _group(source, f, "params")
+    params = _json_attr(source, params_group, "json")
+    skeleton = _json_attr(source, params_group, "skeleton")
     return Recording(
         path=source,
         format_version=version,

@@ -542,3 +542,77 @@ def test_bad_inputs_name_what_is_wrong(clean_run):
         acc.run_study(1, tests=(9,))
     with pytest.raises(InputError, match="reference frame lacks"):
         acc.initial_body_structure(np.full((7, 3), np.nan), [1.0, 0, 0, 0])
+
+
+# ---- method="fusion": the fusion filter on v3 packets -----------------------------------------
+
+def test_node_orientations_fusion_method_on_v3_packets():
+    motion = thesis_test(1, SKELETON, subject_seed=SUBJECT.seed, duration=8.0, rate=250.0,
+                         rng=np.random.default_rng(8))
+    params = GarmentParams.ideal(packet_version=3, optical_enabled=False)
+    run = VirtualGarment(SKELETON, None, params, seed=3).run(motion)
+    fusion = acc.node_orientations_from_run(run, method="fusion")
+    thesis = acc.node_orientations_from_run(run, method="thesis")
+    assert fusion.names == thesis.names and fusion.quaternions.shape == thesis.quaternions.shape
+    order = [run.node_names.index(name) for name in fusion.names]
+    truth = run.truth.node_orientation[:, order][: fusion.quaternions.shape[0]]
+    known = np.isfinite(fusion.quaternions).all(axis=-1)
+    assert known[-1].all()
+    # independent oracle: the simulator's truth; an ideal garment leaves the filter's quantisation,
+    # its low-pass lag in fast motion and the compass's (ideal) true-north heading
+    late = slice(fusion.quaternions.shape[0] // 2, None)
+    error = quat.angle_between(fusion.quaternions[late].reshape(-1, 4), truth[late].reshape(-1, 4), degrees=True)
+    assert np.median(error) < 5.0, np.median(error)
+    # not the thesis method's answer
+    difference = quat.angle_between(fusion.quaternions[late].reshape(-1, 4), thesis.quaternions[late].reshape(-1, 4),
+                                    degrees=True)
+    assert np.max(difference) > 0.1
+    # the declination turns every orientation about NED down by that angle
+    turned = acc.node_orientations_from_bridge(run.bridge, sync_rate_hz=run.samples.sync_rate_hz, method="fusion",
+                                               declination_rad=0.3)
+    plain = acc.node_orientations_from_bridge(run.bridge, sync_rate_hz=run.samples.sync_rate_hz, method="fusion")
+    heading = quat.to_heading_pitch_roll(turned.quaternions[-1]) - quat.to_heading_pitch_roll(plain.quaternions[-1])
+    np.testing.assert_allclose(np.angle(np.exp(1j * heading[:, 0])), 0.3, atol=1e-9)
+
+
+def test_node_orientations_fusion_method_refuses_v1_packets():
+    motion = thesis_test(1, SKELETON, subject_seed=SUBJECT.seed, duration=2.0, rate=250.0,
+                         rng=np.random.default_rng(8))
+    run = VirtualGarment(SKELETON, None, GarmentParams.ideal(optical_enabled=False), seed=3).run(motion)
+    with pytest.raises(InputError, match=r"node 0x[0-9A-F]{2} sends v1 packets: method 'fusion' needs v3"):
+        acc.node_orientations_from_run(run, method="fusion")
+    with pytest.raises(ConfigError, match="method"):
+        acc.node_orientations_from_run(run, method="kalman")
+
+
+# --------------------------------------------------------------------------
+# the study through the firmware byte path
+
+
+def test_the_firmware_byte_path_gives_the_python_analysis():
+    """The node firmware on the simulated bus (docs/firmware.md) carries every
+    packet of the default shirt at 50 Hz on time, so its bridge bytes are the
+    packetiser's and the analysis is the same."""
+    kwargs = dict(subjects=1, tests=(3,), seed=5, duration_s=3.0)
+    firmware = acc.run_study(**kwargs, byte_path="firmware")
+    python = acc.run_study(**kwargs, byte_path="python")
+    assert firmware.settings["byte_path"] == "firmware" and python.settings["byte_path"] == "python"
+    for name in ("marker_mean_mm", "segment_mean_deg", "joint_mean_deg", "marker_std_mm"):
+        np.testing.assert_allclose(getattr(firmware, name), getattr(python, name), atol=1e-6, equal_nan=True)
+    assert np.isfinite(firmware.marker_mean_mm).all()
+    # the bytes themselves, from the bus simulation of the run's node samples
+    motion = thesis_test(3, SKELETON, subject_seed=SUBJECT.seed, duration=2.0)
+    run = VirtualGarment(SKELETON, None, GarmentParams(), seed=4).run(motion, trial=3)
+    bytes_ = acc.firmware_bridge(run)
+    assert bytes_ == run.bridge
+    with pytest.raises(ConfigError, match="byte_path"):
+        acc.run_study(**kwargs, byte_path="serial")
+
+
+def test_the_firmware_byte_path_shows_what_the_bus_loses():
+    """A bus that cannot carry the packets in time (a 200 Hz sync for nine
+    nodes) delays them: the firmware's stream differs from the packetiser's,
+    which assumes a perfect bus."""
+    motion = thesis_test(1, SKELETON, subject_seed=SUBJECT.seed, duration=1.0)
+    run = VirtualGarment(SKELETON, None, GarmentParams(sync_rate_hz=200.0), seed=4).run(motion, trial=1)
+    assert acc.firmware_bridge(run) != run.bridge

@@ -167,3 +167,99 @@ def test_bad_input_names_the_problem():
         bus.simulate_bus(gyro, accel[:, :1], compass, fresh, [0x31, 0x30], 50.0)
     with pytest.raises(ConfigError, match="late_policy"):
         bus.simulate_bus(gyro, accel, compass, fresh, [0x31, 0x30], 50.0, late_policy="later")
+
+
+# ---- raw magnetometer: v3 packets and the fusion filter on the node ------------------
+
+@pytest.fixture(scope="module")
+def garment_samples():
+    """A few seconds of the virtual garment's counts, raw magnetometer included."""
+    from loomcap.garment import GarmentParams, VirtualGarment
+    from loomcap.motion import default_subjects, thesis_test
+
+    subject = default_subjects()[0]
+    skeleton = subject.skeleton()
+    motion = thesis_test(2, skeleton, subject_seed=subject.seed, duration=4.0, rate=250.0,
+                         rng=np.random.default_rng(3))
+    run = VirtualGarment(skeleton, None, GarmentParams(packet_version=3, optical_enabled=False), seed=5).run(motion)
+    return run
+
+
+def test_v3_stream_equals_the_packetiser_and_decodes_to_the_raw_magnetometer(garment_samples):
+    samples = garment_samples.samples
+    assert samples.magnetometer.shape == samples.compass.shape
+    result = bus.simulate_samples(samples, version=3)
+    assert result.fits
+    assert result.bridge == Packetiser(version=3).bridge(samples) == garment_samples.bridge
+    records, counters = onbody.decode_bridge(result.bridge)
+    assert counters["rejected"] == 0
+    order = np.argsort(samples.node_ids)
+    grid = records.reshape(samples.n_samples, -1)[:, 1:]
+    v3 = grid["kind"] == onbody.KIND_V3
+    np.testing.assert_array_equal(v3, samples.new_reading[:, order])
+    np.testing.assert_array_equal(grid["kind"][~v3], onbody.KIND_V1_HALF)
+    np.testing.assert_array_equal(grid["magnetometer"][v3], samples.magnetometer[:, order][v3])
+    assert (result.nodes["v3_packets"] == v3.sum(axis=0)).all()
+    # in µT: the field the simulated HMC6343 sensed, within its noise and quantisation
+    si = onbody.to_si(records)["magnetometer"].reshape(samples.n_samples, -1, 3)[:, 1:]
+    truth = garment_samples.truth.magnetic_field[:, order]
+    # the sensed field less the node's stored (constant) hard-iron offset: per node and axis the
+    # difference is constant up to noise (0.1 µT), quantisation and the reading's time offset
+    for column in range(si.shape[1]):
+        rows = v3[:, column]
+        difference = si[rows, column] - truth[rows, column]
+        assert np.abs(difference - np.median(difference, axis=0)).max() < 2.0
+        assert np.abs(difference).max() < 40.0
+
+
+def test_v2_fusion_on_the_node_matches_the_python_filter(garment_samples):
+    from loomcap import orientation, quaternion as quat
+
+    samples = garment_samples.samples
+    declination = 0.04
+    result = bus.simulate_samples(samples, version=2, filter="fusion", declination_rad=declination)
+    records, counters = onbody.decode_bridge(result.bridge)
+    assert counters["rejected"] == 0 and result.fits
+    order = np.argsort(samples.node_ids)
+    sent = records.reshape(samples.n_samples, -1)[:, 1:]["quaternion"].astype(int)
+    thesis = bus.simulate_samples(samples, version=2)
+    thesis_q = onbody.decode_bridge(thesis.bridge)[0].reshape(samples.n_samples, -1)[:, 1:]["quaternion"].astype(int)
+    scales = onbody.NodeScales()
+    turn = np.array([math.cos(declination / 2), 0.0, 0.0, math.sin(declination / 2)])
+    for column, k in enumerate(order):
+        gyro = (samples.gyroscope[:, k] - np.asarray(scales.gyroscope_zero)) * np.asarray(scales.gyroscope_scale)
+        accel = samples.accelerometer[:, k] * scales.accelerometer_scale
+        mag = samples.magnetometer[:, k] * onbody.MAGNETOMETER_UT_PER_COUNT
+        q = orientation.fusion(gyro, accel, mag, rate=samples.sync_rate_hz)
+        q = quat.multiply(np.broadcast_to(turn, q.shape), q)
+        q = q * np.sign(q[:, :1] + (q[:, :1] == 0))  # the wire's sign is the node's; compare as given
+        wire = sent[:, column]
+        expected = np.round(q * 16384).astype(int)
+        same = np.minimum(np.abs(wire - expected).max(axis=1), np.abs(wire + expected).max(axis=1))
+        assert same.max() <= 1, (samples.node_ids[k], same.max())
+        assert np.abs(wire - thesis_q[:, column]).max() > 50  # another method than the thesis's
+
+
+def test_magnetometer_is_required_where_needed(garment_samples):
+    samples = garment_samples.samples
+    args = (samples.gyroscope, samples.accelerometer, samples.compass, samples.new_reading, samples.node_ids,
+            samples.sync_rate_hz)
+    with pytest.raises(InputError, match="magnetometer"):
+        bus.simulate_bus(*args, version=3)
+    with pytest.raises(InputError, match="magnetometer"):
+        bus.simulate_bus(*args, v2=True, filter="fusion")
+    bad = samples.magnetometer.copy()
+    bad[0, 0, 1] = 2001
+    with pytest.raises(InputError, match="magnetometer"):
+        bus.simulate_bus(*args, version=3, magnetometer=bad)
+    with pytest.raises(ConfigError, match="filter"):
+        bus.simulate_bus(*args, v2=True, filter="kalman", magnetometer=samples.magnetometer)
+
+
+def test_max_nodes_with_v3_packets_is_the_refined_model_floor():
+    # (1/f - t_sync) / t_23 with t_23 = 23 * 41.84 + 81.75 = 1044.07 us, t_sync = 165.43 us (measured):
+    # 50 Hz: 18.997 -> 18; 100 Hz: 9.42 -> 9
+    for frequency, expected in ((50.0, 18), (100.0, 9)):
+        refined = (1.0 / frequency - 165.43e-6) / 1044.07e-6
+        assert math.floor(refined) == expected
+        assert bus.max_nodes(frequency, "measured", 23) == expected

@@ -71,7 +71,7 @@ def test_decode_bridge_stream(tmp_path, capsys):
     assert summary["format"] == "bridge"
     assert summary["sync_pulses"] == 20
     assert summary["packets"] == 60
-    assert summary["nodes"]["0x10"] == {"packets": 20, "full": 4, "half": 16, "v2": 0}
+    assert summary["nodes"]["0x10"] == {"packets": 20, "full": 4, "half": 16, "v2": 0, "v3": 0}
     assert summary["last_sample"] == 20
     assert summary["counters"]["skipped_bytes"] == 9  # the garbage before the first frame
 

@@ -94,12 +94,13 @@ def test_misalignment_statistics_match_the_params():
     angles = np.linalg.norm(limb, axis=1)
     maxwell = stats.maxwell(scale=sigma)
     assert abs(np.median(angles) - maxwell.median()) < 0.05 * maxwell.median()
-    # "a few nodes reach 15-20 degrees": one limb node in five beyond 15 degrees
-    beyond = np.mean(angles > math.radians(15.0))
-    assert abs(beyond - maxwell.sf(math.radians(15.0))) < 0.025
-    assert 0.15 < maxwell.sf(math.radians(15.0)) < 0.25
+    # the documented default: one limb node in ten beyond 10 degrees
+    beyond = np.mean(angles > math.radians(10.0))
+    assert abs(beyond - maxwell.sf(math.radians(10.0))) < 0.025
+    assert 0.08 < maxwell.sf(math.radians(10.0)) < 0.12
     per_garment = (np.stack(limb_rotvec) ** 2).sum(axis=2) ** 0.5  # (400 garments, 6 limb nodes)
-    assert 0.6 < np.mean((per_garment > math.radians(15.0)).any(axis=1)) < 0.9
+    # about half the garments (1 - 0.9^6 = 0.47) have a limb node beyond 10 degrees
+    assert 0.35 < np.mean((per_garment > math.radians(10.0)).any(axis=1)) < 0.6
     # the whole distribution: a Kolmogorov-Smirnov test against Maxwell
     assert stats.kstest(angles, maxwell.cdf).pvalue > 0.001
 
@@ -232,3 +233,46 @@ def test_bad_params_and_inputs_are_named():
     kinematics = forward_kinematics(SKELETON, Motion(time + 0.001, root, rotation))
     with pytest.raises(InputError, match="uniformly spaced"):
         LooseFit(LAYOUT, SKELETON, LooseFitParams.off()).apply(kinematics)
+
+
+def test_the_torso_node_wobbles_with_the_breath_and_not_its_marker():
+    """Breathing alone: the torso node turns about the torso's lateral axis by
+    A sin(2 pi f t + phase), f a resting breathing rate; nothing else moves."""
+    amplitude = math.radians(0.6)
+    fit = LooseFit(LAYOUT, SKELETON, only(breathing_rotation_rad=amplitude), np.random.default_rng(3))
+    time, root, rotation = still_motion(12.0)
+    kinematics = forward_kinematics(SKELETON, Motion(time, root, rotation))
+    cloth, _ = fit.apply(kinematics)
+    torso = node_index("torso")
+    rotvec = Rotation.from_quat(cloth.node_offset_rotation[:, torso][:, [1, 2, 3, 0]]).as_rotvec()
+    np.testing.assert_allclose(rotvec[:, [0, 2]], 0.0, atol=1e-12)
+    rate = fit.breathing_rate_hz[torso]
+    assert 0.2 <= rate <= 1.0 / 3.0
+    # the sinusoid, by its amplitude and frequency (least squares on sin and cos)
+    basis = np.column_stack([np.sin(2 * np.pi * rate * time), np.cos(2 * np.pi * rate * time)])
+    coefficients, residual, *_ = np.linalg.lstsq(basis, rotvec[:, 1], rcond=None)
+    assert np.hypot(*coefficients) == pytest.approx(amplitude, rel=1e-9)
+    assert np.abs(basis @ coefficients - rotvec[:, 1]).max() < 1e-12
+    others = np.ones(len(LAYOUT.nodes), dtype=bool)
+    others[torso] = False
+    assert quat.angle_between(cloth.node_offset_rotation[:, others].reshape(-1, 4),
+                              np.array([1.0, 0.0, 0.0, 0.0])).max() < 1e-12
+    assert np.abs(cloth.marker_displacement).max() == 0.0
+    assert np.abs(cloth.node_displacement).max() == 0.0
+
+
+def test_the_shirt_shift_has_the_documented_rms_and_band():
+    sigma = math.radians(0.8)
+    fit = LooseFit(LAYOUT, SKELETON, only(shirt_shift_sigma_rad=sigma), np.random.default_rng(4))
+    time = np.arange(0.0, 4000.0, 0.5)
+    wobble = fit.wobble(time)[:, node_index("torso")]
+    # a sum of 4 sinusoids of amplitude sigma sqrt(2/4): RMS sigma per axis over a long time
+    np.testing.assert_allclose(np.sqrt(np.mean(wobble ** 2, axis=0)), sigma, rtol=0.1)
+    # slow: its spectrum lies in the 0.02-0.1 Hz band
+    power = np.abs(np.fft.rfft(wobble, axis=0)) ** 2
+    frequency = np.fft.rfftfreq(time.shape[0], 0.5)
+    band = (frequency >= 0.019) & (frequency <= 0.101)
+    assert power[band].sum() > 0.99 * power.sum()
+    # a pure function of time: any two windows of the same instants agree
+    np.testing.assert_array_equal(fit.wobble(time[100:200]), fit.wobble(time)[100:200])
+    assert np.abs(np.delete(fit.wobble(time[:10]), node_index("torso"), axis=1)).max() == 0.0

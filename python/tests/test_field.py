@@ -371,3 +371,37 @@ def test_pure_hard_iron_gives_a_symmetric_sine_wave(blacksburg: field.EarthField
     # nearly a pure sine: the first harmonic carries all but a fraction of a percent
     spectrum = np.abs(np.fft.rfft(error))
     assert spectrum[1] > 0.99 * np.sqrt(np.sum(spectrum[1:] ** 2))
+
+
+def test_the_lab_has_steel_at_body_height_that_spares_the_yardstick_point() -> None:
+    """The equipment cart and the filing cabinet beside the capture volume,
+    magnetised by the earth's field as high-permeability spheres of their size
+    (m = 4 pi a^3 B / mu0 = a^3 B 1e7 with B in T): a few µT at the
+    subject's body, varying by several degrees of heading over it; little at
+    the yard-stick test point on the floor (Table 5.2 itself: test_hardiron)."""
+    lab = field.MagneticEnvironment.preset("lab")
+    b = field.earth_field().vector_ut * 1e-6
+    for centre, radius, magnitude in (((0.9, -0.5, -1.0), 0.3, 13.9), ((-0.2, 1.1, -0.65), 0.35, 22.1)):
+        k = int(np.argmin(np.linalg.norm(lab.dipole_position_m - centre, axis=1)))
+        np.testing.assert_allclose(lab.dipole_position_m[k], centre)
+        np.testing.assert_allclose(lab.dipole_moment_am2[k], radius ** 3 * b * 1e7, rtol=1e-12)
+        assert np.linalg.norm(lab.dipole_moment_am2[k]) == pytest.approx(magnitude, abs=0.05)
+        assert lab.dipole_radius_m[k] == radius
+    steel = np.array([np.argmin(np.linalg.norm(lab.dipole_position_m - c, axis=1))
+                      for c in ((0.9, -0.5, -1.0), (-0.2, 1.1, -0.65))])
+
+    def body_height_steel(points):
+        return field.dipole_field(points, lab.dipole_position_m[steel], lab.dipole_moment_am2[steel],
+                                  lab.dipole_radius_m[steel])
+
+    grid = np.linspace(-0.45, 0.45, 7)
+    x, y, z = np.meshgrid(grid, grid, -np.linspace(0.8, 1.6, 5), indexing="ij")
+    body = np.stack([x, y, z], axis=-1).reshape(-1, 3)
+    magnitude = np.linalg.norm(body_height_steel(body), axis=1)
+    assert 1.0 < np.median(magnitude) < 5.0 and magnitude.max() < 25.0
+    total = lab.field(body)
+    heading = np.degrees(np.arctan2(total[:, 1], total[:, 0]))
+    assert np.ptp(heading) > 10.0
+    # the floor test point (Table 5.2) sees far less of it than the floor box and rebar give there
+    at_point = np.linalg.norm(body_height_steel(lab.test_point_m))
+    assert at_point < 2.0 and at_point < 0.1 * np.linalg.norm(lab.disturbance(lab.test_point_m))

@@ -231,11 +231,21 @@ def test_loose_fit_rotates_each_node_by_its_misalignment():
     run = garment.run(motion)
     rigid, _ = garment.layout.node_poses(forward_kinematics(SKELETON, motion.at(run.time_s[:1])))
     angle = quat.angle_between(run.truth.node_orientation[0], rigid[0])
-    np.testing.assert_allclose(angle, garment.loose_fit.misalignment_angle, atol=1e-6)
+    still = np.array([node.name not in params.cloth.wobble_nodes for node in garment.layout.nodes])
+    np.testing.assert_allclose(angle[still], garment.loose_fit.misalignment_angle[still], atol=1e-6)
     assert (garment.loose_fit.misalignment_angle > 0).all()
     # the compass sees the misaligned node: its heading differs from the rigid node's
     truth = run.truth.cloth_rotation[0]
-    np.testing.assert_allclose(quat.angle_between(truth, garment.loose_fit.misalignment), 0.0, atol=1e-9)
+    np.testing.assert_allclose(quat.angle_between(truth[still], garment.loose_fit.misalignment[still]), 0.0,
+                               atol=1e-9)
+    # the wobbling torso node: its wobble at that time (segment frame), then its misalignment (scipy)
+    wobble = garment.loose_fit.wobble(run.time_s[:1])[0]
+    for k in np.flatnonzero(~still):
+        m = garment.loose_fit.misalignment[k]
+        expected = Rotation.from_rotvec(wobble[k]) * Rotation.from_quat(m[[1, 2, 3, 0]])
+        got = Rotation.from_quat(truth[k, [1, 2, 3, 0]])
+        assert (got * expected.inv()).magnitude() < 1e-9
+        assert np.linalg.norm(wobble[k]) > 0
 
 
 def test_clock_drift_sets_the_pulse_times():
@@ -349,7 +359,7 @@ def test_bad_arguments_are_named():
     with pytest.raises(ConfigError, match="environment"):
         GarmentParams(environment="moon")
     with pytest.raises(ConfigError, match="packet_version"):
-        GarmentParams(packet_version=3)
+        GarmentParams(packet_version=4)
     with pytest.raises(ConfigError, match="degrees"):
         GarmentParams(declination=10.0)
     with pytest.raises(ConfigError, match="uncalibrated_nodes"):
@@ -384,3 +394,62 @@ def test_uncalibrated_compass_reads_its_board_hard_iron():
             np.testing.assert_allclose(stored, part.iron.hard_iron_ut)
         assert part.compass.params.variation_rad == pytest.approx(garment.declination_rad)
     assert math.degrees(garment.declination_rad) == pytest.approx(-8.12, abs=0.05)  # WMM2010, Blacksburg
+
+
+# ---- v3 packets: the raw magnetometer ------------------------------------------------------------
+
+def test_v3_garment_sends_the_raw_magnetometer_and_leaves_every_other_draw_unchanged():
+    motion = thesis_test(3, SKELETON, subject_seed=1101, duration=3.0, rate=250.0, rng=np.random.default_rng(4))
+    runs = {v: VirtualGarment(SKELETON, None, GarmentParams(packet_version=v, optical_enabled=False), seed=21).run(motion)
+            for v in (1, 3)}
+    v1, v3 = runs[1], runs[3]
+    # same counts, compass and truth: the magnetometer's noise has a stream of its own
+    for name in ("gyroscope", "accelerometer", "compass", "new_reading"):
+        np.testing.assert_array_equal(getattr(v1.samples, name), getattr(v3.samples, name))
+    m = v3.samples.magnetometer
+    assert m.dtype == np.int16 and m.shape == v3.samples.compass.shape and np.abs(m).max() <= 2000
+    # held between compass readings: it changes only where a new reading came
+    changed = (np.diff(m.astype(int), axis=0) != 0).any(axis=-1)
+    assert not (changed & ~v3.samples.new_reading[1:]).any()
+    # the wire: v3 (23 B) on a new reading, half otherwise; the v1 stream's full packets plus 6 bytes each
+    packets = v3.records[v3.records["kind"] != onbody.KIND_SYNC]
+    assert set(np.unique(packets["kind"])) == {onbody.KIND_V3, onbody.KIND_V1_HALF}
+    full = int(v3.samples.new_reading.sum())
+    assert (packets["kind"] == onbody.KIND_V3).sum() == full
+    as_v1 = v3.records.copy()
+    as_v1["kind"][as_v1["kind"] == onbody.KIND_V3] = onbody.KIND_V1_FULL
+    as_v1["magnetometer"] = 0
+    np.testing.assert_array_equal(as_v1, v1.records)
+    decoded, counters = onbody.decode_bridge(v3.bridge)
+    assert counters["rejected"] == 0
+    np.testing.assert_array_equal(decoded["magnetometer"], v3.records["magnetometer"])
+    # the SI view: µT, NaN where no new reading; the field the node senses less its stored offset
+    si = v3.si.magnetometer
+    assert np.isnan(si[~v3.samples.new_reading]).all() and np.isfinite(si[v3.samples.new_reading]).all()
+    new = v3.samples.new_reading
+    difference = si[new] - v3.truth.magnetic_field[new]
+    assert np.abs(difference).max() < 40.0  # the board's hard iron (5 µT sigma per axis) and noise
+    assert v1.si.magnetometer is None
+    with pytest.raises(InputError, match="magnetometer"):
+        Packetiser(version=3).records(replace(v3.samples, magnetometer=None))
+
+
+def test_the_compass_levels_with_the_body_acceleration_unless_switched_off():
+    """The HMC6343 takes pitch and roll from its accelerometer as if it
+    measured gravity alone: during the bend the forearm node's acceleration
+    tilts them. Fed gravity alone (compass_acceleration=False), a perfect
+    compass reads the true pitch and roll to its 0.1 deg resolution."""
+    motion = thesis_test(3, SKELETON, subject_seed=1101, duration=4.0, variability=STILL)
+    errors = {}
+    for accelerating in (True, False):
+        params = GarmentParams.ideal(optical_enabled=False, compass_acceleration=accelerating)
+        run = VirtualGarment(SKELETON, None, params, seed=2).run(motion)
+        k = run.node_index("forearm_left")
+        fresh = run.samples.new_reading[:, k]
+        measured = np.radians(run.samples.compass[fresh, k, 1:] / 10.0)  # pitch, roll
+        true = hpr(run.truth.node_orientation[fresh, k])[:, 1:]
+        errors[accelerating] = np.degrees(np.abs(np.angle(np.exp(1j * (measured - true))))).max()
+    assert errors[False] < 0.1
+    assert errors[True] > 1.0
+    with pytest.raises(ConfigError, match="compass_acceleration"):
+        GarmentParams(compass_acceleration=1)

@@ -519,3 +519,82 @@ def test_motion_capture_survives_a_tcp_peer_that_disconnects(tmp_path, pty_pair)
         server.close()
     finally:
         child.close()
+
+
+# ---- --filter fusion on v3 packets ---------------------------------------------
+
+def _v3_records(samples: int, nodes, *, v1_nodes=(), v2_nodes=(), compass_every: int = 10) -> np.ndarray:
+    """bus_records with the full packets of ``nodes`` turned into v3 packets
+    carrying a slowly turning raw magnetometer (counts of 0.1 µT); nodes in
+    ``v1_nodes`` keep their v1 full packets; ``v2_nodes`` send v2 quaternions."""
+    records = bus_records(samples, tuple(nodes) + tuple(v1_nodes) + tuple(v2_nodes), compass_every=compass_every)
+    packets = records["kind"] != onbody.KIND_SYNC
+    sample = np.cumsum(records["kind"] == onbody.KIND_SYNC).astype(float)
+    full = packets & (records["kind"] == onbody.KIND_V1_FULL) & np.isin(records["id"], nodes)
+    angle = 0.01 * sample[full] + 0.3 * records["id"][full]
+    records["kind"][full] = onbody.KIND_V3
+    records["magnetometer"][full] = np.stack([np.round(200 * np.cos(angle)), np.round(-200 * np.sin(angle)),
+                                              np.full(angle.shape, 420)], axis=1)
+    v2 = packets & np.isin(records["id"], v2_nodes)
+    records["kind"][v2] = onbody.KIND_V2
+    for name in ("gyroscope", "heading", "pitch", "roll"):
+        records[name][v2] = 0
+    records["quaternion"][v2] = [11585, 0, 0, 11585]
+    return records
+
+
+def _fusion_reference(records: np.ndarray, node: int, declination_rad: float = 0.0):
+    """The Python fusion filter on one node's v3/half packets as the hub runs it:
+    from its first v3 packet, the last magnetometer reading held; dt = 1 / RATE."""
+    records, _ = onbody.decode_bridge(onbody.encode_bridge(records))
+    mine = records[(records["kind"] != onbody.KIND_SYNC) & (records["id"] == node)]
+    si = onbody.to_si(mine)
+    has = np.isfinite(si["magnetometer"]).all(axis=1)
+    first = int(np.flatnonzero(has)[0])
+    held = np.maximum.accumulate(np.where(has, np.arange(has.shape[0]), 0))
+    mag = si["magnetometer"][held][first:]
+    q = orientation.fusion(si["gyroscope"][first:], si["accelerometer"][first:], mag, rate=RATE)
+    turn = np.array([np.cos(declination_rad / 2), 0.0, 0.0, np.sin(declination_rad / 2)])
+    from loomcap import quaternion as quat
+    q = quat.multiply(np.broadcast_to(turn, q.shape), q)
+    return mine["sample"][first:].astype(np.int64), q, has[first:]
+
+
+def test_motion_capture_fusion_filter_matches_python_and_reports_v1_nodes(tmp_path):
+    records = _v3_records(150, (0x10, 0x11), v1_nodes=(0x12,), v2_nodes=(0x13,))
+    data = tmp_path / "in.bin"
+    data.write_bytes(onbody.encode_bridge(records))
+    out, health = tmp_path / "frames.bin", tmp_path / "health.log"
+    declination_deg = 2.5
+    result = subprocess.run([hub("motion_capture"), str(data), "--rate", str(RATE), "--filter", "fusion",
+                             "--declination-deg", str(declination_deg), "--out", str(out), "--health",
+                             str(health), "--nodes", "0x10,0x11,0x12,0x13"], capture_output=True, text=True,
+                            timeout=TIMEOUT)
+    assert result.returncode == 0, result.stderr
+    frames, counters = offbody.decode_stream(out.read_bytes(), 2)
+    assert counters.rejected == 0
+    for node in (0x10, 0x11):
+        samples, q, compass = _fusion_reference(records, node, np.radians(declination_deg))
+        mine = _frames_by_node(frames, node)
+        assert np.array_equal(mine["sample"], samples)
+        assert np.array_equal(mine["flags"] & offbody.FLAG_COMPASS != 0, compass)
+        assert np.max(np.abs(frame_q14(mine) - q14(q))) <= 1
+        # not the thesis method: the two differ by far more than Q14 resolution
+        _, q_thesis, _ = reference_quaternions(onbody.encode_bridge(records), node)
+        assert np.max(np.abs(frame_q14(mine)[-50:] - q14(q_thesis)[-50:])) > 100
+    # the v1 node: no frames, one health event naming it; the v2 node: its quaternion as sent
+    assert len(_frames_by_node(frames, 0x12)) == 0
+    lines = [line for line in health.read_text().splitlines() if "wrong-version" in line]
+    assert len(lines) == 1 and "node 0x12 sends v1 packets: --filter fusion needs v3" in lines[0]
+    v2 = _frames_by_node(frames, 0x13)
+    assert len(v2) == 150 and (frame_q14(v2) == [11585, 0, 0, 11585]).all()
+    assert "wrong_version=" in result.stderr
+
+
+def test_motion_capture_fusion_usage_errors(tmp_path):
+    data = tmp_path / "in.bin"
+    data.write_bytes(b"")
+    for argv in (["--filter", "madgwick"], ["--declination-deg", "200"], ["--declination-deg", "east"]):
+        result = subprocess.run([hub("motion_capture"), str(data), *argv], capture_output=True, text=True,
+                                timeout=TIMEOUT)
+        assert result.returncode == 2 and argv[0] in result.stderr, (argv, result.stderr)

@@ -324,8 +324,10 @@ def test_cli_json_matches_the_library(capsys):
     data = json.loads(out)  # nothing but JSON on stdout
     assert data["frequencies_hz"] == [10.0, 25.0, 50.0, 100.0, 200.0]
     combos = {(c["profile"], c["packet_bytes"], c["model"]): c for c in data["on_body"]}
-    assert len(combos) == 2 * (3 + 3 + 1)
+    assert len(combos) == 2 * (4 + 4 + 1)
     assert combos[("measured", 17, "thesis")]["whole_sensors"] == [126, 50, 25, 12, 6]
+    # v3 (23 B): t_packet = 23 * 41.84 + 81.75 = 1044.07 us measured; 1 / (10 Hz * t) = 95.78
+    assert combos[("measured", 23, "thesis")]["whole_sensors"][0] == 95
     assert combos[("measured", 17, "refined")]["whole_sensors"][0] == 125
     links = {(c["link"], c["frame_bytes"]): c for c in data["off_body"]}
     assert links[("bluetooth", 11)]["whole_sensors"][3] == 83

@@ -85,8 +85,8 @@ def packets(draw):
 def full_fields(fields: dict) -> dict:
     out = {"kind": fields["kind"], "id": fields["id"], "gyroscope": (0, 0, 0),
            "accelerometer": tuple(fields["accelerometer"]), "heading": 0, "pitch": 0, "roll": 0,
-           "quaternion": (0, 0, 0, 0)}
-    for key in ("gyroscope", "heading", "pitch", "roll", "quaternion"):
+           "quaternion": (0, 0, 0, 0), "magnetometer": (0, 0, 0)}
+    for key in ("gyroscope", "heading", "pitch", "roll", "quaternion", "magnetometer"):
         if key in fields:
             out[key] = tuple(fields[key]) if isinstance(fields[key], (tuple, list)) else fields[key]
     return out
@@ -240,7 +240,7 @@ def test_quaternion_component_out_of_range(value, index):
 @given(packets(), st.data())
 def test_decode_rejects_truncated_oversized_and_reserved(fields, data):
     packet = encode(fields)
-    length = data.draw(st.integers(0, 40).filter(lambda n: n not in (11, 15, 17)))
+    length = data.draw(st.integers(0, 40).filter(lambda n: n not in (11, 15, 17, 23)))
     candidate = (packet * 4)[:length]
     with pytest.raises(DecodeError, match=f"{length} bytes is not an on-body packet length"):
         onbody.decode_packet(candidate)
@@ -269,7 +269,7 @@ def test_bad_input_types():
     with pytest.raises(DecodeError, match="must be bytes"):
         onbody.decode_packet("2155AA")
     with pytest.raises(EncodeError, match="unknown packet kind"):
-        onbody.encode_packet("v3", 0x21)
+        onbody.encode_packet("v4", 0x21)
     with pytest.raises(EncodeError, match="gyroscope must hold 3"):
         onbody.encode_packet(1, 0x21, gyroscope=(1, 2))
     with pytest.raises(EncodeError, match=r"accelerometer\[1\] must be an integer"):
@@ -469,3 +469,51 @@ def test_to_si_rejects_illegal_raw_values():
     records["heading"] = 3601
     with pytest.raises(DecodeError, match="record 0: heading = 3601"):
         onbody.to_si(records)
+
+
+# ---- Version 3: raw magnetometer (docs/protocol.md section 8) ------------------------------------
+
+def _pack_v3(f: dict[str, str]) -> bytes:
+    """An independent packer of section 8: the v1 full layout then three big-endian int16."""
+    import struct
+
+    g = [int(f[k]) for k in ("gx", "gy", "gz")]
+    head = struct.pack(">B3BB", int(f["id"]), g[0] & 0xFF, g[1] & 0xFF, g[2] & 0xFF,
+                       (g[0] >> 8) << 4 | (g[1] >> 8) << 2 | (g[2] >> 8))
+    return head + struct.pack(">3hH2h3h", int(f["ax"]), int(f["ay"]), int(f["az"]), int(f["heading"]),
+                              int(f["pitch"]), int(f["roll"]), int(f["mx"]), int(f["my"]), int(f["mz"]))
+
+
+def test_golden_v3_packets_decode_encode_and_convert():
+    vectors = golden("onbody_v3")
+    assert len(vectors) >= 3
+    for data, f in vectors:
+        assert len(data) == 23 and _pack_v3(f) == data
+        decoded = onbody.decode_packet(data)
+        assert decoded["kind"] == onbody.KIND_V3 == 5
+        assert decoded["magnetometer"] == (int(f["mx"]), int(f["my"]), int(f["mz"]))
+        assert decoded["heading"] == int(f["heading"])
+        again = onbody.encode_packet("v3", decoded["id"], gyroscope=decoded["gyroscope"],
+                                     accelerometer=decoded["accelerometer"], heading=decoded["heading"],
+                                     pitch=decoded["pitch"], roll=decoded["roll"],
+                                     magnetometer=decoded["magnetometer"])
+        assert again == data
+    # hand-computed first vector (golden_vectors.txt): the v1 full vector's fields, then 07D0 F830 FFFF
+    assert vectors[0][0].hex().upper() == "1355AAFF1BFFFF0100F0000E10FC7C070807D0F830FFFF"
+    records, counters = onbody.decode_bridge(onbody.encode_transaction(0x10, vectors[2][0]))
+    assert counters["rejected"] == 0 and records["kind"][0] == onbody.KIND_V3
+    si = onbody.to_si(records)
+    np.testing.assert_allclose(si["magnetometer"][0], [22.3, -1.2, 43.1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(si["compass"][0], np.radians([123.4, -4.5, 179.9]), rtol=0, atol=1e-12)
+
+
+def test_v3_magnetometer_range_and_other_kinds_nan():
+    with pytest.raises(EncodeError, match=r"magnetometer\[2\] = 2001 is out of its legal range \(legal -2000..2000\)"):
+        onbody.encode_packet("v3", 0x13, magnetometer=(0, 0, 2001))
+    assert len(onbody.encode_packet("v3", 0x13, magnetometer=(-2000, 2000, 0))) == 23
+    # a v1 full packet carries no magnetometer: NaN in SI, ignored by the encoder
+    full = onbody.encode_packet("v1_full", 0x13, magnetometer=(9999, 0, 0))
+    records, _ = onbody.decode_bridge(onbody.encode_transaction(0x10, full))
+    assert np.isnan(onbody.to_si(records)["magnetometer"]).all()
+    with pytest.raises(DecodeError, match="23 v3"):
+        onbody.decode_packet(bytes(22))

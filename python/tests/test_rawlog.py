@@ -262,7 +262,7 @@ def test_writer_rules(tmp_path):
         rawlog.RawLogWriter(path)
     w.write_undecodable(bytes(600), time=1.0)  # split into 255 + 255 + 90
     w.write_undecodable(b"", time=1.0)
-    with pytest.raises(EncodeError, match="11, 15 or 17"):
+    with pytest.raises(EncodeError, match="11, 15, 17 or 23"):
         w.write_packet(bytes(12), time=1.0)
     with pytest.raises(EncodeError, match="payload bytes, got 256"):
         w.write_event("x" * 256, time=1.0)

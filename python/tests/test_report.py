@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import re
+from dataclasses import replace
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -15,16 +16,39 @@ from loomcap import accuracy, cli, compare, report, thesis_tables
 from loomcap.errors import ConfigError, DecodeError, LoomcapError
 
 DURATION_S = 4.0
+# tests 1 (Figures 5.22/5.24), 3 (a left bend: 5.12/5.13), 4 (5.14), 8 (5.9/5.10)
+TESTS = [1, 3, 4, 8]
+STUDY_S = 2.5
 
 
 @pytest.fixture(scope="module")
 def study() -> accuracy.StudyResult:
-    return accuracy.run_study(1, [1, 3], duration_s=DURATION_S, seed=2011, progress=False)
+    return accuracy.run_study(2, TESTS, duration_s=STUDY_S, seed=2011, progress=False, keep_series=True)
 
 
 @pytest.fixture(scope="module")
-def written(study, tmp_path_factory) -> Path:
-    return report.write_report(study, tmp_path_factory.mktemp("report"))
+def revised() -> accuracy.StudyResult:
+    return accuracy.run_study(2, [8], duration_s=STUDY_S, seed=2011, progress=False,
+                              analysis=accuracy.AnalysisParams(reference="auto"))
+
+
+@pytest.fixture(scope="module")
+def written(study, revised, tmp_path_factory) -> Path:
+    return report.write_report(study, tmp_path_factory.mktemp("report"), revised=revised)
+
+
+def _render_only(monkeypatch, *names: str) -> None:
+    """Tests of other things than the figures draw only the named ones
+    (rendering every PNG takes seconds); the rest are left empty."""
+    real = report._figure
+
+    def figure(path, draw, size=(9.0, 4.2)):
+        if Path(path).name in names:
+            real(path, draw, size)
+        else:
+            Path(path).write_bytes(b"")
+
+    monkeypatch.setattr(report, "_figure", figure)
 
 
 class _Links(HTMLParser):
@@ -48,16 +72,19 @@ def _read_table(path: Path) -> tuple[list[str], np.ndarray]:
     return rows[0], np.array([[float(v) if v else np.nan for v in row] for row in rows[1:]])
 
 
-def test_report_files_exist_and_html_links_only_existing_files(written):
+def test_report_files_exist_and_html_links_only_existing_files(study, written):
     out = written.parent
     assert written.name == "index.html"
-    for name in report.FIGURES:
+    # the torso-fault figure needs a test with a detected optical fault; every other one is drawn
+    expected = [n for n in report.FIGURES
+                if n != "fig5_11_torso_fault.png" or report.figure_choices(study)["fault"] is not None]
+    for name in expected:
         data = (out / name).read_bytes()
         assert data.startswith(b"\x89PNG\r\n\x1a\n"), name
     parser = _Links()
     parser.feed(written.read_text(encoding="utf-8"))
     assert parser.scripts == 0
-    assert set(report.FIGURES) <= set(parser.links)
+    assert set(expected) <= set(parser.links)
     for link in parser.links:
         assert not re.match(r"^[a-z]+:", link), f"non-relative link {link}"
         assert (out / link).is_file(), f"index.html links {link}, which does not exist"
@@ -71,14 +98,14 @@ def test_tables_are_the_study_metrics_in_thesis_layout(study, written):
     out = written.parent
     header, values = _read_table(out / "tables" / "marker_SubjectA.csv")
     assert header[0] == "test" and header[1:3] == ["shoulder_left_mean", "shoulder_left_std"]
-    assert values[:, 0].tolist() == [1.0, 3.0]
+    assert values[:, 0].tolist() == [float(t) for t in TESTS]
     np.testing.assert_allclose(values[:, 1::2], study.marker_mean_mm[0], atol=1e-4)
     np.testing.assert_allclose(values[:, 2::2], study.marker_std_mm[0], atol=1e-4)
-    _, joints = _read_table(out / "tables" / "joint_SubjectA.csv")
-    np.testing.assert_allclose(joints[:, 1::2], study.joint_mean_deg[0], atol=1e-4)
-    # the thesis's Table A.1 (SubjectA), tests 1 and 3, as printed
+    _, joints = _read_table(out / "tables" / "joint_SubjectB.csv")
+    np.testing.assert_allclose(joints[:, 1::2], study.joint_mean_deg[1], atol=1e-4)
+    # the thesis's Table A.1 (SubjectA), tests 1, 3, 4, 8, as printed
     _, theirs = _read_table(out / "tables" / "thesis_marker_SubjectA.csv")
-    np.testing.assert_allclose(theirs[:, 1::2], thesis_tables.MARKER_ERROR.mean[0, [0, 2]])
+    np.testing.assert_allclose(theirs[:, 1::2], thesis_tables.MARKER_ERROR.mean[0, [t - 1 for t in TESTS]])
     assert report.thesis_table_number("marker", "SubjectA") == "A.1"
     assert report.thesis_table_number("joint", "SubjectE") == "A.15"
     html_text = written.read_text(encoding="utf-8")
@@ -96,8 +123,8 @@ def test_summary_matches_aggregates(study, written):
     wrist = next(r for r in rows if r["column"] == "wrist_right")
     c = accuracy.MARKER_COLUMNS.index("wrist_right")
     assert wrist["mean"] == pytest.approx(agg["marker"]["mean"][c])
-    # hand-computed: mean over tests 1, 3 of the only subject's test means
-    assert wrist["mean"] == pytest.approx(float(np.mean(study.marker_mean_mm[0, :, c])))
+    # hand-computed: mean over both subjects' unflagged test means
+    assert wrist["mean"] == pytest.approx(float(np.mean(study.marker_mean_mm[:, :, c][~study.flagged])))
     assert wrist["thesis_mean"] == pytest.approx(theirs["marker"]["mean"][c])
     text = report.format_summary(study)
     assert "wrist_right" in text and f"{wrist['mean']:.1f}" in text
@@ -112,13 +139,20 @@ def _read_table_summary(path: Path):
     return rows[0], rows[1:]
 
 
-def test_changed_seed_changes_the_tables(study, written, tmp_path):
-    other = accuracy.run_study(1, [1, 3], duration_s=DURATION_S, seed=7, progress=False)
+def test_changed_seed_changes_the_tables(study, written, tmp_path, monkeypatch):
+    _render_only(monkeypatch)
+    other = accuracy.run_study(1, [1, 3], duration_s=STUDY_S, seed=7, progress=False)
     out = report.write_report(other, tmp_path).parent
     _, ours = _read_table(written.parent / "tables" / "marker_SubjectA.csv")
     _, theirs = _read_table(out / "tables" / "marker_SubjectA.csv")
-    assert not np.allclose(ours[:, 1:], theirs[:, 1:])
+    assert not np.allclose(ours[:2, 1:], theirs[:, 1:])
     np.testing.assert_allclose(theirs[:, 1::2], other.marker_mean_mm[0], atol=1e-4)
+    # no series kept, no test 8 or 4: those figures are left out and the page says why
+    page = (out / "index.html").read_text(encoding="utf-8")
+    for name in ("fig5_9_markers_test8.png", "fig5_10_markers_test8_reference.png", "fig5_14_segments_test4.png",
+                 "fig5_12_elbow_bend.png", "fig5_24_limb_error_test1.png"):
+        assert not (out / name).exists() and name in page.split("Not drawn:")[1]
+    assert "series was not kept" in page
 
 
 def test_report_rejects_a_non_study(tmp_path):
@@ -224,7 +258,8 @@ def test_compare_bad_mapping_files(simulated, tmp_path):
         compare.compare_files(c3d, c3d, tmp_path / "bad.toml")
 
 
-def test_cli_compare_and_report_json(simulated, tmp_path, capsys):
+def test_cli_compare_and_report_json(simulated, tmp_path, capsys, monkeypatch):
+    _render_only(monkeypatch)
     mapping = tmp_path / "map.toml"
     mapping.write_text(MAPPING, encoding="utf-8")
     rec, c3d = simulated / "SubjectA" / "test1.h5", simulated / "SubjectA" / "test1.c3d"
@@ -239,8 +274,13 @@ def test_cli_compare_and_report_json(simulated, tmp_path, capsys):
     assert cli.main(["report", "--out", str(out), "--subjects", "1", "--tests", "2", "--duration", "3",
                      "--no-progress", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert set(data) == {"study", "thesis", "report"}
-    assert data["study"]["marker"]["columns"] == list(accuracy.MARKER_COLUMNS)
+    assert set(data) == {"study", "thesis", "report", "ablation"}
+    assert data["ablation"] is None
+    assert data["study"]["aggregates"]["marker"]["columns"] == list(accuracy.MARKER_COLUMNS)
+    assert data["study"]["tests"] == [2] and len(data["study"]["results"][0]) == 1
+    again = accuracy.StudyResult.from_dict(data["study"])
+    expected = accuracy.run_study(1, [2], duration_s=3.0, seed=2011, progress=False)
+    np.testing.assert_allclose(again.marker_mean_mm, expected.marker_mean_mm, atol=1e-9)
     assert Path(data["report"]).is_file()
 
 
@@ -287,3 +327,274 @@ def test_compare_raw_log_of_offbody_frames(simulated, tmp_path):
     # a raw log has no ruler: without [ruler] the mapping file is at fault
     with pytest.raises(ConfigError, match=r"plain\.toml.*\[ruler\]"):
         compare.compare_files(path, c3d, plain)
+
+
+# --------------------------------------------------------------------------
+# the per-test and over-time figures
+
+
+def _captions(index: Path) -> dict[str, str]:
+    """File name -> caption of each figure on the page."""
+    text = index.read_text(encoding="utf-8")
+    found = re.findall(r'<figure><img src="([^"]+)"[^>]*><figcaption>(.*?)</figcaption></figure>', text, re.S)
+    from html import unescape
+
+    return {name: unescape(caption) for name, caption in found}
+
+
+def test_figure_choices_follow_the_results(study):
+    choices = report.figure_choices(study)
+    # Figure 5.24: hand-computed argmax over subject and side of the test-1 limb errors
+    t1 = TESTS.index(1)
+    best = max(((s, side) for s in range(2) for side in ("left", "right")),
+               key=lambda c: np.mean([study.segment_mean_deg[c[0], t1, accuracy.SEGMENT_COLUMNS.index(f"{n}_{c[1]}")]
+                                      for n in ("upper_arm", "forearm")]))
+    assert choices["misaligned"] == (best[0], t1, best[1])
+    # Figures 5.12/5.13: the first subject's test 3, a left bend
+    assert choices["bend"] == (0, TESTS.index(3), "left")
+    # Figure 5.11: a test given the most fault frames is the one chosen
+    results = [list(row) for row in study.results]
+    results[1][2] = replace(results[1][2], frames_fault=10_000)
+    faulty = replace(study, results=tuple(tuple(row) for row in results))
+    assert report.figure_choices(faulty)["fault"] == (1, 2)
+
+
+def test_trim_series_keeps_only_the_plotted_tests(study):
+    trimmed = report.trim_series(study)
+    chosen = {tuple(v[:2]) for v in report.figure_choices(study).values() if v is not None}
+    for s, row in enumerate(trimmed.results):
+        for t, r in enumerate(row):
+            assert (r.series is not None) == ((s, t) in chosen)
+            np.testing.assert_array_equal(r.marker_mean_mm, study.results[s][t].marker_mean_mm)
+    assert all(r.series is not None for row in study.results for r in row)
+
+
+def _elbow_deg(markers: np.ndarray, shoulder: int, elbow: int, wrist: int) -> np.ndarray:
+    a = markers[:, shoulder] - markers[:, elbow]
+    b = markers[:, wrist] - markers[:, elbow]
+    cos = np.sum(a * b, axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def test_bend_and_limb_captions_carry_the_series_values(study, written):
+    captions = _captions(written)
+    s, t, side = report.figure_choices(study)["bend"]
+    series = study.results[s][t].series
+    m = accuracy.MARKERS
+    difference = (_elbow_deg(series.garment_mm, m.index("shoulder_left"), m.index("elbow_left"), m.index("wrist_left"))
+                  - _elbow_deg(series.optical_mm, m.index("shoulder_left"), m.index("elbow_left"),
+                               m.index("wrist_left")))
+    difference = difference[series.used]
+    elbow = captions["fig5_12_elbow_bend.png"]
+    assert f"{difference[0]:.1f} deg at the start, {difference[-1]:.1f} deg at the end" in elbow
+    assert f"range {np.max(difference) - np.min(difference):.1f} deg" in elbow
+    assert "SubjectA's test 3" in elbow and "10 deg smaller" in elbow
+    wrist = captions["fig5_13_wrist_bend.png"]
+    thesis = thesis_tables.MARKER_ERROR.value("SubjectA", 3, "wrist_left")
+    assert f"{thesis[0]:.1f} ± {thesis[1]:.1f} mm" in wrist
+    column = accuracy.MARKER_COLUMNS.index("wrist_left")
+    assert f"mean {np.nanmean(series.marker_distance_mm[:, column]):.1f}" in wrist
+    s, t, side = report.figure_choices(study)["misaligned"]
+    limb = captions["fig5_24_limb_error_test1.png"]
+    upper = accuracy.SEGMENT_COLUMNS.index(f"upper_arm_{side}")
+    assert f"{study.subjects[s]}'s {side} upper arm" in limb
+    assert f"{study.segment_mean_deg[s, t, upper]:.1f} ± {study.segment_std_deg[s, t, upper]:.1f}" in limb
+    assert "19.6 ± 0.4 and 17.9 ± 0.3 deg" in limb  # Table A.6, SubjectA test 1, right side
+
+
+def test_reference_figure_names_the_subjects_whose_reference_moved(study, revised, written):
+    caption = _captions(written)["fig5_10_markers_test8_reference.png"]
+    t = TESTS.index(8)
+    moved = [name for n, name in enumerate(study.subjects)
+             if study.results[n][t].reference_frame != revised.results[n][0].reference_frame]
+    assert "'first' (left) and 'auto' (middle)" in caption
+    assert (", ".join(moved) if moved else "no subject") in caption
+    change = np.max(np.abs(revised.marker_mean_mm[:, 0] - study.marker_mean_mm[:, t]))
+    assert f"largest change of a mean is {change:.1f} mm" in caption
+    assert report.other_reference("first") == "auto" and report.other_reference("auto") == "first"
+
+
+def test_fault_figure_on_an_injected_jump(study, tmp_path, monkeypatch):
+    _render_only(monkeypatch, "fig5_11_torso_fault.png")
+    # a 40 mm jump of the torso marker for 30 frames, as a reflection would make
+    r = study.results[0][0]
+    optical = r.series.optical_mm.copy()
+    optical[100:130, 0, 0] += 40.0
+    faulty = replace(r, series=replace(r.series, optical_mm=optical), frames_fault=30,
+                     faults=("frame 100: torso_marker jumped 40.0 mm", "frame 130: torso_marker jumped 40.0 mm"))
+    results = [list(row) for row in study.results]
+    results[0][0] = faulty
+    injected = replace(study, results=tuple(tuple(row) for row in results))
+    index = report.write_report(injected, tmp_path)
+    caption = _captions(index)["fig5_11_torso_fault.png"]
+    assert "SubjectA's test 1" in caption and "(30 frames; 2 jumps: frame 100: torso_marker jumped 40.0 mm" in caption
+    assert (tmp_path / "fig5_11_torso_fault.png").read_bytes().startswith(b"\x89PNG")
+    # the shaded spans: runs of the mask, each to one frame period after its last frame
+    time = np.arange(10) * 0.5
+    mask = np.array([0, 1, 1, 0, 0, 1, 0, 0, 1, 1], dtype=bool)
+    assert report._spans(mask, time) == [(0.5, 1.5), (2.5, 3.0), (4.0, 5.0)]
+
+
+# --------------------------------------------------------------------------
+# the ablation section
+
+
+class _Ablation:
+    """An AblationResult's shape (rows, to_markdown, to_csv, to_dict) from real studies."""
+
+    def __init__(self, baseline: accuracy.StudyResult, variants: dict[str, accuracy.StudyResult]) -> None:
+        self.baseline, self.variants = baseline, variants
+
+    def rows(self) -> list[dict]:
+        base = self.baseline.aggregates()
+        out = []
+        for name, study in self.variants.items():
+            agg = study.aggregates()
+            row = {"source": name, "description": f"{name} off"}
+            for kind, key in (("marker", "marker_mm"), ("segment", "segment_deg"), ("joint", "joint_deg")):
+                row[key] = dict(zip(agg[kind]["columns"], agg[kind]["mean"]))
+            for kind in ("marker", "segment"):
+                b, v = np.mean(base[kind]["mean"]), np.mean(agg[kind]["mean"])
+                row[f"{kind}_share"] = float((b - v) / b)
+            out.append(row)
+        return out
+
+    def to_markdown(self) -> str:
+        return "| source | marker share |\n|---|---|\n" + "".join(
+            f"| {r['source']} | {r['marker_share']:.3f} |\n" for r in self.rows())
+
+    def to_csv(self) -> str:
+        return "source,marker_share\n" + "".join(f"{r['source']},{r['marker_share']:.6f}\n" for r in self.rows())
+
+    def to_dict(self) -> dict:
+        return {"rows": self.rows()}
+
+
+@pytest.fixture(scope="module")
+def small_ablation():
+    from dataclasses import replace as change
+
+    from loomcap.cloth import LooseFitParams
+    from loomcap.garment import GarmentParams
+
+    baseline = accuracy.run_study(1, [1], duration_s=STUDY_S, seed=2011, progress=False)
+    tight = accuracy.run_study(1, [1], duration_s=STUDY_S, seed=2011, progress=False,
+                               params=change(GarmentParams(), cloth=LooseFitParams.off()))
+    try:
+        from loomcap.ablation import AblationResult
+    except ImportError:
+        return _Ablation(baseline, {"loose_fit": tight})
+    return AblationResult(baseline=baseline, variants={"loose_fit": tight})
+
+
+def test_ablation_section_renders_the_rows(small_ablation, tmp_path, monkeypatch):
+    _render_only(monkeypatch, report.ABLATION_FIGURE)
+    index = report.write_report(small_ablation.baseline, tmp_path, ablation=small_ablation)
+    assert (tmp_path / "ablation.csv").read_text(encoding="utf-8") == small_ablation.to_csv()
+    assert (tmp_path / "ablation.md").read_text(encoding="utf-8") == small_ablation.to_markdown()
+    assert (tmp_path / report.ABLATION_FIGURE).read_bytes().startswith(b"\x89PNG")
+    page = index.read_text(encoding="utf-8")
+    rows = small_ablation.rows()
+    assert "<h2>Ablation</h2>" in page and report.ABLATION_FIGURE in page
+    for row in rows:
+        # the table's cells: the variant's mean wrist distance and the share in percent
+        assert f"<td>{row['marker_mm']['wrist_right']:.1f}</td>" in page
+        assert f"<td>{100 * row['marker_share']:.1f}</td>" in page
+    if hasattr(small_ablation, "baseline_row"):  # the baseline heads the table
+        base = small_ablation.baseline_row()
+        wrist = accuracy.MARKER_COLUMNS.index("wrist_right")
+        assert base["marker_mm"]["wrist_right"] == pytest.approx(small_ablation.baseline.marker_mean_mm[0, 0, wrist])
+        assert '<th style="text-align:left">baseline</th>' in page
+    loose = next(r for r in rows if r["source"] in ("loose_fit", "loose fit", "cloth"))
+    assert loose["segment_share"] > 0.0  # a tight garment has smaller segment errors
+    assert small_ablation.to_markdown().strip().splitlines()[0] in (tmp_path / "report.md").read_text(encoding="utf-8")
+    with pytest.raises(LoomcapError, match="ablation"):
+        report.write_report(small_ablation.baseline, tmp_path, ablation={"rows": []})
+
+
+# --------------------------------------------------------------------------
+# the report of loomcap simulate's files
+
+
+def test_analyse_recordings_gives_run_study_numbers(simulated):
+    study = report.analyse_recordings(simulated, progress=False)
+    expected = accuracy.run_study(1, [1], duration_s=DURATION_S, seed=2011, progress=False)
+    assert study.subjects == ("SubjectA",) and study.tests == (1,)
+    np.testing.assert_allclose(study.marker_mean_mm, expected.marker_mean_mm, atol=1e-2)
+    np.testing.assert_allclose(study.segment_mean_deg, expected.segment_mean_deg, atol=1e-3)
+    np.testing.assert_allclose(study.joint_mean_deg, expected.joint_mean_deg, atol=1e-3)
+    assert study.results[0][0].reference_frame == expected.results[0][0].reference_frame
+    assert study.settings["source"] == "recordings" and study.settings["seed"] == 2011
+    assert study.settings["duration_s"] == DURATION_S
+    assert study.results[0][0].series is not None
+
+
+def test_analyse_recordings_rejects_what_is_not_a_protocol_directory(simulated, tmp_path):
+    with pytest.raises(LoomcapError, match=r"no manifest\.json"):
+        report.analyse_recordings(tmp_path)
+    manifest = json.loads((simulated / "manifest.json").read_text(encoding="utf-8"))
+    (tmp_path / "manifest.json").write_text(json.dumps({**manifest, "mode": "bvh"}), encoding="utf-8")
+    with pytest.raises(LoomcapError, match=r"manifest\.json.*'bvh'"):
+        report.analyse_recordings(tmp_path)
+    runs = manifest["runs"] + [{**manifest["runs"][0], "subject": "SubjectB", "test": 2}]
+    (tmp_path / "manifest.json").write_text(json.dumps({**manifest, "runs": runs}), encoding="utf-8")
+    with pytest.raises(LoomcapError, match="SubjectA has no test 2"):
+        report.analyse_recordings(tmp_path)
+
+
+def test_report_of_recordings_and_the_demo_step(simulated, tmp_path, capsys, monkeypatch):
+    _render_only(monkeypatch)
+    from loomcap import demo
+
+    out = tmp_path / "rep"
+    assert cli.main(["report", "--recordings", str(simulated), "--out", str(out), "--no-progress", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    direct = report.analyse_recordings(simulated, progress=False)
+    np.testing.assert_allclose(accuracy.StudyResult.from_dict(data["study"]).marker_mean_mm, direct.marker_mean_mm)
+    assert data["study"]["settings"]["recordings"] == str(simulated)
+    assert cli.main(["report", "--recordings", str(simulated), "--seed", "7", "--out", str(out)]) == 2
+    assert "--seed: not with --recordings" in capsys.readouterr().err
+    # the demo's report step analyses the simulate step's folder beside it
+    (tmp_path / "demo").mkdir()
+    (tmp_path / "demo" / "simulate").symlink_to(simulated, target_is_directory=True)
+    demo.report_step(tmp_path / "demo" / "report", ablation=False)
+    printed = capsys.readouterr().out
+    assert "wrist_right" in printed and "flagged tests" in printed
+    saved = json.loads((tmp_path / "demo" / "report" / "study.json").read_text(encoding="utf-8"))
+    assert saved["settings"]["source"] == "recordings"
+    np.testing.assert_allclose(accuracy.StudyResult.from_dict(saved).marker_mean_mm, direct.marker_mean_mm)
+
+
+def test_ablation_in_processes_equals_the_serial_one(small_ablation):
+    from loomcap import ablation
+
+    baseline = small_ablation.baseline
+    sources = ("loose_fit", "optical")
+    parallel = report.run_ablation(baseline, progress=False, workers=2, sources=sources)
+    serial = ablation.run_ablation(1, [1], seed=2011, duration_s=STUDY_S, baseline=baseline, sources=sources,
+                                   byte_path=baseline.settings["byte_path"])
+    assert set(parallel.variants) == set(sources)
+    for name in sources:
+        np.testing.assert_array_equal(parallel.variants[name].marker_mean_mm, serial.variants[name].marker_mean_mm)
+        np.testing.assert_array_equal(parallel.variants[name].segment_mean_deg, serial.variants[name].segment_mean_deg)
+    assert parallel.rows() == serial.rows()
+
+
+def test_report_ablation_option_passes_the_study_as_baseline(simulated, small_ablation, tmp_path, capsys,
+                                                             monkeypatch):
+    _render_only(monkeypatch)
+    seen = []
+
+    def fake(study, *, progress=True, workers=None, sources=None):
+        seen.append(study)
+        return small_ablation
+
+    monkeypatch.setattr(report, "run_ablation", fake)
+    out = tmp_path / "rep"
+    assert cli.main(["report", "--recordings", str(simulated), "--out", str(out), "--ablation", "--no-progress",
+                     "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert json.dumps(data["ablation"], sort_keys=True) == json.dumps(small_ablation.to_dict(), sort_keys=True,
+                                                                      default=str)
+    assert seen[0].settings["source"] == "recordings" and seen[0].settings["byte_path"] == "python"
+    assert (out / "ablation.csv").read_text(encoding="utf-8") == small_ablation.to_csv()

@@ -105,7 +105,7 @@ typedef struct lc_bus_record {
 
 /**
  * Interprets a transaction as the protocol defines: address byte 0x10 with
- * 17, 11 or 15 data bytes is an on-body packet; 0x00 with 2 is the sync
+ * 17, 11, 15 or 23 data bytes is an on-body packet; 0x00 with 2 is the sync
  * message. LC_ERR_RESERVED for a read address byte (bit 0 set),
  * LC_ERR_VERSION for any other write address, LC_ERR_LENGTH for a length
  * that does not fit the address, and the decoders' statuses for the rest.

@@ -1,9 +1,9 @@
 /**
  * @file onbody.h
- * @brief The on-body Tier 1 packet (versions 1 and 2), the sync message, and
+ * @brief The on-body Tier 1 packet (versions 1, 2 and 3), the sync message, and
  *        the per-node physical scales that turn raw counts into SI units.
  *
- * Normative description: docs/protocol.md sections 1 to 3. Every multi-byte
+ * Normative description: docs/protocol.md sections 1 to 3 and 8 (version 3). Every multi-byte
  * field is big-endian. The codecs are pure functions on caller-owned memory:
  * they never allocate, never read more than the length they are given and
  * never write more than the capacity they are given.
@@ -17,7 +17,11 @@
  * - PIC18F6722 (Microchip) A/D converter: 10 bits, 1 LSB = Vref / 1024;
  *   the Tier 1 node runs at 3.3 V and uses it as the reference.
  * - HMC6343 (Honeywell), heading/pitch/roll outputs: tenths of a degree,
- *   heading 0..3600.
+ *   heading 0..3600. Its "post mag data" command (0x45) answers six bytes,
+ *   x, y, z as MSB/LSB pairs; the datasheet gives no sensitivity for them,
+ *   so version 3 carries them as int16 at a scale fixed by the protocol,
+ *   0.1 uT (1 mG) per count, legal -2000..2000 (+-2 gauss), see
+ *   docs/protocol.md section 8.
  */
 #ifndef LOOMCAP_ONBODY_H
 #define LOOMCAP_ONBODY_H
@@ -37,7 +41,8 @@ extern "C" {
 #define LC_ONBODY_V1_FULL_SIZE 17 /**< bytes of a version 1 full update */
 #define LC_ONBODY_V1_HALF_SIZE 11 /**< bytes of a version 1 half update (no compass) */
 #define LC_ONBODY_V2_SIZE 15      /**< bytes of a version 2 packet (quaternion) */
-#define LC_ONBODY_MAX_SIZE 17     /**< the largest of the three */
+#define LC_ONBODY_V3_SIZE 23      /**< bytes of a version 3 packet (v1 full + raw magnetometer) */
+#define LC_ONBODY_MAX_SIZE 23     /**< the largest of the four */
 
 #define LC_NODE_ID_MIN 0x09        /**< lowest legal node ID = 7-bit I2C address */
 #define LC_NODE_ID_MAX 0x77        /**< highest legal node ID */
@@ -52,6 +57,9 @@ extern "C" {
 #define LC_HEADING_MAX 3600 /**< tenths of a degree; 3600 is the direction of 0 */
 #define LC_PITCH_LIMIT 900  /**< pitch in -900..900 tenths of a degree */
 #define LC_ROLL_LIMIT 1800  /**< roll in -1800..1800 tenths of a degree */
+#define LC_MAGNETOMETER_COUNT_LIMIT 2000 /**< v3 magnetometer in -2000..2000 counts (+-200 uT) */
+/** v3 magnetometer scale fixed by the protocol: uT per count (1 mG = 0.1 uT). */
+#define LC_MAGNETOMETER_UT_PER_COUNT 0.1
 
 /* ---- Datasheet defaults of the node scales ------------------------------ */
 
@@ -66,11 +74,13 @@ extern "C" {
 
 /* ---- On-body packet ---------------------------------------------------- */
 
-/** Which of the three on-body packet layouts; the packet length tells them apart. */
+/** Which of the four on-body packet layouts; the packet length tells them apart.
+ *  (4 is not used: the Python records give it to the sync pulse.) */
 typedef enum lc_onbody_kind {
     LC_ONBODY_V1_FULL = 1, /**< 17 bytes: ID, gyroscope, accelerometer, compass */
     LC_ONBODY_V1_HALF = 2, /**< 11 bytes: ID, gyroscope, accelerometer */
-    LC_ONBODY_V2 = 3       /**< 15 bytes: ID, quaternion (Q14), accelerometer */
+    LC_ONBODY_V2 = 3,      /**< 15 bytes: ID, quaternion (Q14), accelerometer */
+    LC_ONBODY_V3 = 5       /**< 23 bytes: v1 full, then the raw magnetometer */
 } lc_onbody_kind;
 
 /**
@@ -83,10 +93,11 @@ typedef struct lc_onbody_packet {
     uint8_t id;               /**< node ID = its 7-bit I2C address, 0x09..0x77 */
     uint16_t gyroscope[3];    /**< x, y, z raw 10-bit ADC counts, 0..1023 (v1 only) */
     int16_t accelerometer[3]; /**< x, y, z ADXL345 counts, -4096..4095 */
-    uint16_t heading;         /**< tenths of a degree, 0..3600 (v1 full only) */
-    int16_t pitch;            /**< tenths of a degree, -900..900 (v1 full only) */
-    int16_t roll;             /**< tenths of a degree, -1800..1800 (v1 full only) */
+    uint16_t heading;         /**< tenths of a degree, 0..3600 (v1 full and v3) */
+    int16_t pitch;            /**< tenths of a degree, -900..900 (v1 full and v3) */
+    int16_t roll;             /**< tenths of a degree, -1800..1800 (v1 full and v3) */
     int16_t quaternion[4];    /**< w, x, y, z in Q14 (16384 = 1.0), unit norm (v2 only) */
+    int16_t magnetometer[3];  /**< x, y, z HMC6343 counts of 0.1 uT, -2000..2000 (v3 only) */
 } lc_onbody_packet;
 
 /** Bytes of a packet of @p kind on the wire, or 0 for an unknown kind. */
@@ -96,7 +107,7 @@ size_t lc_onbody_size(lc_onbody_kind kind);
 LC_WARN_UNUSED lc_status lc_onbody_kind_from_size(size_t length, lc_onbody_kind *kind);
 
 /**
- * Checks every legal-range rule of docs/protocol.md sections 1 and 2 on
+ * Checks every legal-range rule of docs/protocol.md sections 1, 2 and 8 on
  * @p packet: LC_ERR_VERSION for an unknown kind, LC_ERR_RANGE for a field
  * out of range, LC_ERR_NORM for a v2 quaternion not of unit norm.
  */
@@ -131,7 +142,7 @@ LC_WARN_UNUSED lc_status lc_onbody_encode(const lc_onbody_packet *packet, uint8_
 
 /**
  * Decodes one packet of exactly @p length bytes; the length selects the kind
- * (17, 11 or 15, else LC_ERR_LENGTH). Never reads more than @p length bytes.
+ * (17, 11, 15 or 23, else LC_ERR_LENGTH). Never reads more than @p length bytes.
  * Rejects bits 7..6 of the G byte set (LC_ERR_RESERVED) and every field out
  * of its legal range (LC_ERR_RANGE, LC_ERR_NORM). On failure @p packet is
  * left zeroed.
@@ -249,9 +260,11 @@ typedef struct lc_imu_sample {
     double pitch;            /**< rad, in [-pi/2, pi/2] */
     double roll;             /**< rad, in [-pi, pi] */
     double quaternion[4];    /**< w, x, y, z, as sent (not renormalised) */
-    bool has_gyroscope;      /**< version 1 packets */
-    bool has_compass;        /**< version 1 full updates */
+    double magnetometer[3];  /**< x, y, z, uT (sensor frame) */
+    bool has_gyroscope;      /**< version 1 and 3 packets */
+    bool has_compass;        /**< version 1 full updates and version 3 */
     bool has_quaternion;     /**< version 2 packets */
+    bool has_magnetometer;   /**< version 3 packets */
 } lc_imu_sample;
 
 /**
@@ -270,8 +283,10 @@ LC_WARN_UNUSED lc_status lc_onbody_to_si(const lc_onbody_packet *packet,
  * sensor or ADC would: accelerometer to -4096..4095, gyroscope to
  * 0..gyroscope_count_max, pitch to +-900, roll to +-1800. NaN is always
  * LC_ERR_RANGE. The v2 quaternion must be of unit norm within
- * LC_Q14_NORM_TOLERANCE (LC_ERR_NORM). A @p kind whose part the sample lacks
- * (has_gyroscope / has_compass / has_quaternion false) is LC_ERR_ARGUMENT,
+ * LC_Q14_NORM_TOLERANCE (LC_ERR_NORM). The v3 magnetometer quantises at
+ * LC_MAGNETOMETER_UT_PER_COUNT and saturates to +-2000 counts. A @p kind whose
+ * part the sample lacks (has_gyroscope / has_compass / has_quaternion /
+ * has_magnetometer false) is LC_ERR_ARGUMENT,
  * an id outside 0x09..0x77 LC_ERR_RANGE. On failure @p packet is zeroed.
  */
 LC_WARN_UNUSED lc_status lc_onbody_from_si(const lc_imu_sample *sample, uint8_t id,

@@ -45,7 +45,7 @@ extern "C" {
 
 /** What a record holds. */
 typedef enum lc_rawlog_kind {
-    LC_RAWLOG_ONBODY_PACKET = 1, /**< An on-body packet exactly as sent on the bus: 11, 15 or 17 bytes. */
+    LC_RAWLOG_ONBODY_PACKET = 1, /**< An on-body packet exactly as sent on the bus: 11, 15, 17 or 23 bytes. */
     LC_RAWLOG_SYNC = 2,          /**< The 2 data bytes of a sync message. */
     LC_RAWLOG_UNDECODABLE = 3,   /**< Bytes the hub received but could not decode: 1..255 bytes. */
     LC_RAWLOG_EVENT = 4,         /**< UTF-8 text (a health note, ...): 1..255 bytes, well-formed UTF-8. */
@@ -95,7 +95,7 @@ LC_WARN_UNUSED lc_status lc_rawlog_header_decode(const uint8_t *data, size_t len
 
 /** Whether @p length payload bytes are legal for @p kind: LC_ERR_VERSION for
  *  an unknown kind (not 1..5), LC_ERR_LENGTH for a length the kind does not
- *  allow (kind 1: 11, 15 or 17; kind 2: 2; kinds 3 and 4: 1..255; kind 5: 11
+ *  allow (kind 1: 11, 15, 17 or 23; kind 2: 2; kinds 3 and 4: 1..255; kind 5: 11
  *  or 21). The frame inside a kind 5 record is not checked here: the
  *  off-body decoder judges it when the recording is replayed. */
 LC_WARN_UNUSED lc_status lc_rawlog_check_kind_length(uint8_t kind, size_t length);

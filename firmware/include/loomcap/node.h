@@ -20,7 +20,14 @@
  * method (lc_thesis_update, counts converted with the node's scales, dt =
  * one nominal sync period) and sends the 15-byte quaternion packet; before
  * the node has seen a new compass reading it starts from the reading the
- * compass holds.
+ * compass holds. With filter LC_NODE_FILTER_FUSION version 2 runs the fusion
+ * filter instead (lc_fusion_update on the gyroscope, accelerometer and raw
+ * magnetometer counts converted with the node's scales and 0.1 uT per
+ * count, the magnetometer of the latest compass reading held between
+ * readings, dt = one nominal sync period; the heading is turned by the
+ * declination setting). Version 3 sends the 23-byte packet (v1 full plus
+ * the raw magnetometer) on a new compass reading and the half packet
+ * otherwise.
  *
  * Settings (what the node is) are kept apart from the state (what it has
  * seen); both belong to the caller. Nothing here allocates or blocks.
@@ -32,6 +39,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "loomcap/fusion.h"
 #include "loomcap/node_hal.h"
 #include "loomcap/onbody.h"
 #include "loomcap/status.h"
@@ -44,8 +52,15 @@ extern "C" {
 /** Which on-body packet the node sends. */
 typedef enum lc_node_packet_version {
     LC_NODE_PACKET_V1 = 1, /**< full (17 B) on a new compass reading, half (11 B) otherwise */
-    LC_NODE_PACKET_V2 = 2  /**< quaternion computed on the node (15 B) */
+    LC_NODE_PACKET_V2 = 2, /**< quaternion computed on the node (15 B) */
+    LC_NODE_PACKET_V3 = 3  /**< v3 (23 B, raw magnetometer) on a new compass reading, half (11 B) otherwise */
 } lc_node_packet_version;
+
+/** Which orientation method a version 2 node runs. */
+typedef enum lc_node_filter {
+    LC_NODE_FILTER_THESIS = 0, /**< lc_thesis_update on gyroscope and compass angles (thesis 4.2.2) */
+    LC_NODE_FILTER_FUSION = 1  /**< lc_fusion_update on gyroscope, accelerometer, raw magnetometer */
+} lc_node_filter;
 
 /** What a node does with a packet still unsent when the next sync pulse arrives. */
 typedef enum lc_node_late_policy {
@@ -74,6 +89,9 @@ typedef struct lc_node_settings {
     double sync_rate_hz;            /**< nominal sync pulse rate, Hz (> 0): v2 uses dt = 1/rate s */
     lc_node_scales scales;          /**< counts to SI for v2 (lc_node_scales_validate) */
     lc_thesis_settings thesis;      /**< integration rule for v2 */
+    lc_node_filter filter;          /**< v2: thesis method or fusion filter */
+    lc_fusion_params fusion;        /**< v2 fusion settings (lc_fusion_check_params) */
+    double declination_rad;         /**< v2 fusion: added to the magnetic heading, rad, east positive, |.| <= pi */
 } lc_node_settings;
 
 /** Counters of one node since lc_node_init(). */
@@ -84,6 +102,7 @@ typedef struct lc_node_counters {
     uint64_t full_packets;      /**< of sent: v1 full updates */
     uint64_t half_packets;      /**< of sent: v1 half updates */
     uint64_t v2_packets;        /**< of sent: v2 packets */
+    uint64_t v3_packets;        /**< of sent: v3 packets */
     uint64_t late;              /**< of sent: sent after the next pulse had arrived */
     uint64_t dropped;           /**< samples never sent (late policy, write attempts exhausted) */
     uint64_t arbitration_lost;  /**< writes that lost arbitration (each is retried) */
@@ -104,22 +123,28 @@ typedef struct lc_node_state {
     uint64_t sync_time_us;         /**< clock at the pulse this packet samples, us */
     lc_thesis_state thesis;        /**< v2 orientation estimate */
     lc_quat orientation;           /**< v2: the last orientation computed, q_sensor->earth */
+    lc_fusion_state fusion;        /**< v2 fusion filter state */
+    int16_t magnetometer[3];       /**< raw magnetometer of the compass reading held, 0.1 uT counts */
+    bool has_magnetometer;         /**< magnetometer holds a reading */
     lc_node_counters counters;
 } lc_node_state;
 
 /** Settings of node @p id: v1, late packets delayed, 3 write attempts, 50 Hz,
- *  datasheet scales, trapezoidal thesis method. */
+ *  datasheet scales, trapezoidal thesis method (fusion: default params,
+ *  declination 0). */
 lc_node_settings lc_node_default_settings(uint8_t id);
 
 /** LC_OK, or LC_ERR_CONFIG naming nothing: an ID outside 0x09..0x77, an
- *  unknown version or policy, max_write_attempts 0, a rate not finite and
- *  > 0, invalid scales or an unknown integration rule. */
+ *  unknown version, filter or policy, max_write_attempts 0, a rate not
+ *  finite and > 0, invalid scales, an unknown integration rule, invalid
+ *  fusion params or a declination not finite within +-pi. */
 LC_WARN_UNUSED lc_status lc_node_settings_validate(const lc_node_settings *settings);
 
 /**
  * Power-on: validates @p settings, initialises the accelerometer and the
  * compass, resets @p state and puts the port in slave mode. LC_ERR_ARGUMENT
- * for NULL pointers or a HAL lacking a function the node needs,
+ * for NULL pointers or a HAL lacking a function the node needs (the
+ * magnetometer read only for v3 or the v2 fusion filter),
  * LC_ERR_CONFIG for bad settings, or the status of a failing sensor init.
  */
 LC_WARN_UNUSED lc_status lc_node_init(const lc_node_settings *settings, lc_node_state *state,

@@ -76,6 +76,13 @@ typedef struct lc_node_hal {
     void (*i2c_set_mode)(void *context, lc_i2c_mode mode);
     /** Free-running time since reset, microseconds (us); never decreases. */
     uint64_t (*clock_us)(void *context);
+    /**
+     * The HMC6343's raw magnetometer ("post mag data", command 0x45: six
+     * bytes, x, y, z MSB first) of the reading read_compass() last reported,
+     * as counts of 0.1 uT (docs/protocol.md section 8), -2000..2000. Needed
+     * by v3 packets and by the fusion filter; may be NULL otherwise.
+     */
+    lc_status (*read_magnetometer)(void *context, int16_t counts[3]);
 } lc_node_hal;
 
 #ifdef __cplusplus
