@@ -22,6 +22,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from types import MappingProxyType
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -55,6 +56,10 @@ __all__ = [
     "THESIS_TESTS",
     "thesis_test",
     "thesis_session",
+    "CALIBRATION_STEPS",
+    "DEFAULT_CALIBRATION",
+    "CalibrationTake",
+    "calibration_sequence",
 ]
 
 _S = len(SEGMENTS)
@@ -1004,3 +1009,270 @@ def thesis_session(
         )
         for number in THESIS_TESTS
     }
+
+
+# --------------------------------------------------------------------------
+# calibration sequences (sensor-to-segment calibration, docs/calibration.md)
+
+#: The calibration steps :func:`calibration_sequence` performs, in any order:
+#: ``n_pose`` (stand still, arms hanging, palms facing the thighs: the
+#: neutral pose), ``t_pose`` (arms abducted to horizontal, palms down),
+#: ``arm_swings`` (both shoulders flexing forward and back in the sagittal
+#: plane, arms straight, in anti-phase), ``elbow_flexion`` (both elbows
+#: flexing and extending with the upper arms hanging, forearms neutral),
+#: ``forearm_rotation`` (elbows at 90°, forearms pronating and supinating),
+#: ``arm_rotation`` (elbows at 90°, upper arms rotating internally and
+#: externally about their long axes), ``wrist_flexion`` (arms hanging, the
+#: hands flexing toward the palms and extending).
+CALIBRATION_STEPS: tuple[str, ...] = ("n_pose", "t_pose", "arm_swings", "elbow_flexion", "forearm_rotation",
+                                      "arm_rotation", "wrist_flexion")
+
+#: The default sequence: an N-pose held 5 s, then elbow flexions, forearm
+#: rotations, arm swings, upper-arm rotations and wrist flexions, two cycles each.
+DEFAULT_CALIBRATION: tuple[str, ...] = ("n_pose", "elbow_flexion", "forearm_rotation", "arm_swings",
+                                        "arm_rotation", "wrist_flexion")
+
+
+class CalibrationTake(NamedTuple):
+    """A calibration sequence and where its steps are.
+
+    Attributes
+    ----------
+    motion : loomcap.body.Motion
+    steps : tuple of (str, float, float)
+        Per step its name (:data:`CALIBRATION_STEPS`) and the window, s on
+        the motion's clock, that the calibration should use: for a static
+        pose the hold without its first and last 0.25 s, for a functional
+        step the whole movement.
+    """
+
+    motion: Motion
+    steps: tuple[tuple[str, float, float], ...]
+
+    def window(self, step: str) -> tuple[float, float]:
+        """(start, end) s of the first step named ``step``."""
+        for name, start, end in self.steps:
+            if name == step:
+                return start, end
+        raise ConfigError(f"step: the take has no {step!r} step (steps: "
+                          f"{', '.join(name for name, _, _ in self.steps)})")
+
+
+def calibration_sequence(
+    skeleton: Skeleton,
+    steps: Sequence[str] = DEFAULT_CALIBRATION,
+    *,
+    subject_seed: int = 0,
+    hold_s: float = 5.0,
+    cycles: int = 2,
+    rate: float = 1000.0,
+    facing: float = 0.0,
+    degrees: bool = False,
+    variability: HumanVariability | None = None,
+    rng: np.random.Generator | None = None,
+) -> CalibrationTake:
+    """A subject's calibration sequence: static poses and functional movements.
+
+    Every step starts and ends in the N-pose (the neutral pose) and the
+    motion moves between keyframes along minimum-jerk geodesics
+    (:func:`motion_from_keyframes`). As a subject would, the sequence departs
+    from the ideal: each static pose is held with target errors of
+    ``variability.target_angle_sd`` at every arm joint and the subject's
+    habitual torso lean, with postural sway and tremor on top; the
+    functional movements' amplitudes vary by the same amount.
+
+    - ``n_pose``: hold ``hold_s`` (default 5 s);
+    - ``t_pose``: 1.5 s to raise the arms to horizontal (abduction 90°, palms
+      down), hold ``max(hold_s - 2, 3)`` s, 1.5 s back;
+    - ``arm_swings``: ``cycles`` swings of both arms, straight, about the
+      shoulders' flexion axis, from 40° of flexion to 30° of extension, one
+      arm forward while the other goes back, 1.6 s per cycle; then 1 s still;
+    - ``elbow_flexion``: ``cycles`` flexions of both elbows from straight to
+      100° and back, upper arms hanging, 1.6 s per cycle; then 1 s still;
+    - ``forearm_rotation``: 1 s to flex both elbows to 90°, ``cycles``
+      pronations and supinations of 60° each way about the forearms' long
+      axes, 1.6 s per cycle, 1 s still, 1 s back to the N-pose;
+    - ``arm_rotation``: the same with the upper arms rotating 40° internally
+      and externally about their long axes;
+    - ``wrist_flexion``: ``cycles`` flexions of both wrists 50° toward the
+      palm and 50° of extension, arms hanging, 1.6 s per cycle; then 1 s
+      still.
+
+    Parameters
+    ----------
+    skeleton : loomcap.body.Skeleton
+    steps : sequence of str
+        Names from :data:`CALIBRATION_STEPS`.
+    subject_seed : int
+        The subject's traits (habitual lean, tremor frequency), as
+        :func:`thesis_test`.
+    hold_s : float
+        How long the N-pose is held, s (at least 1).
+    cycles : int
+        Repetitions of each functional movement (at least 1); default 2.
+    rate : float
+        Hz.
+    facing : float
+        Heading the subject faces, rad (degrees with ``degrees=True``).
+    degrees : bool
+    variability : HumanVariability, optional
+    rng : numpy.random.Generator, optional
+        The take's randomness; default seeded from ``subject_seed``.
+
+    Returns
+    -------
+    CalibrationTake
+    """
+    names = tuple(steps)
+    if not names or any(s not in CALIBRATION_STEPS for s in names):
+        raise ConfigError(f"steps: expected names from {', '.join(CALIBRATION_STEPS)}, got {names!r}")
+    if not isinstance(skeleton, Skeleton):
+        raise ConfigError(f"skeleton: expected a Skeleton, got {type(skeleton).__name__}")
+    hold = _finite(hold_s, "hold_s")
+    if hold < 1.0:
+        raise ConfigError(f"hold_s: the N-pose must be held at least 1 s, got {hold_s!r}")
+    if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 1:
+        raise ConfigError(f"cycles: expected an int >= 1, got {cycles!r}")
+    var = HumanVariability() if variability is None else variability
+    if not isinstance(var, HumanVariability):
+        raise ConfigError(f"variability: expected a HumanVariability, got {type(var).__name__}")
+    heading = _finite(facing, "facing")
+    if degrees:
+        heading = math.radians(heading)
+    subject = np.random.default_rng(_seed_sequence(subject_seed, "subject_seed", 0))
+    trial = rng if rng is not None else np.random.default_rng(
+        _seed_sequence(subject_seed, "subject_seed", 2))
+    if not isinstance(trial, np.random.Generator):
+        raise ConfigError(f"rng: expected a numpy.random.Generator, got {type(trial).__name__}")
+    traits = _Draws(subject, 8)
+    lean_forward = var.torso_lean_sd * traits.n()
+    lean_side = 0.5 * var.torso_lean_sd * traits.n()
+    f_low, f_high = var.tremor_frequency_range_hz
+    tremor_hz = f_low + (f_high - f_low) * traits.u()
+    sway_scale = math.exp(0.25 * traits.n())
+    draws = _Draws(trial, 512)
+    sd = var.target_angle_sd
+    deg = math.radians
+
+    def posture(arms: str) -> Pose:
+        pose = Pose.neutral(skeleton).with_angles(
+            "torso", flexion=lean_forward + 0.5 * var.torso_lean_sd * draws.n(),
+            abduction=lean_side + 0.25 * var.torso_lean_sd * draws.n())
+        for side in ("left", "right"):
+            raised = deg(90.0) if arms == "t" else 0.0
+            pose = pose.with_angles(f"upper_arm_{side}", flexion=sd * draws.n(), abduction=raised + sd * draws.n(),
+                                    internal_rotation=sd * draws.n())
+            pose = pose.with_angles(f"forearm_{side}", flexion=abs(sd * draws.n()), abduction=0.5 * sd * draws.n(),
+                                    internal_rotation=sd * draws.n())
+            pose = pose.with_angles(f"hand_{side}", flexion=sd * draws.n(), abduction=sd * draws.n())
+        return pose
+
+    key_times: list[float] = []
+    poses: list[Pose] = []
+    windows: list[tuple[str, float, float]] = []
+    now = 0.0
+    margin = 0.25
+
+    def add(t: float, pose: Pose) -> None:
+        key_times.append(t)
+        poses.append(pose)
+
+    start_pose = posture("n")
+    add(now, start_pose)
+    for step in names:
+        if step == "n_pose":
+            pose = posture("n")
+            add(now + 1.0, pose)  # settle into the pose
+            add(now + 1.0 + hold, pose)
+            windows.append((step, now + 1.0 + margin, now + 1.0 + hold - margin))
+            now += 1.0 + hold
+        elif step == "t_pose":
+            t_hold = max(hold - 2.0, 3.0)
+            pose = posture("t")
+            add(now + 1.5, pose)
+            add(now + 1.5 + t_hold, pose)
+            windows.append((step, now + 1.5 + margin, now + 1.5 + t_hold - margin))
+            now += 1.5 + t_hold
+            add(now + 1.5, posture("n"))
+            now += 1.5
+        else:
+            base = posture("n")
+            rotation_step = step in ("forearm_rotation", "arm_rotation")
+            if rotation_step:  # forearms up to 90° of flexion first
+                for side in ("left", "right"):
+                    i = SEGMENT_INDEX[f"forearm_{side}"]
+                    up = quat.from_scipy(Rotation.from_rotvec([0.0, deg(90.0) + sd * draws.n(), 0.0]))
+                    base = base.with_rotation(f"forearm_{side}", quat.multiply(up, base.rotation[i]))
+                add(now + 1.0, base)
+                now += 1.0
+            begin = now
+            period = 1.6
+            for _ in range(int(cycles)):
+                extra = sd * draws.n()  # the amplitude varies by the target error
+                if step == "arm_swings":
+                    # flexion about the torso's lateral axis, added to the pose's own errors
+                    forward, back = deg(40.0) + extra, deg(-30.0) - extra
+                    first = second = base
+                    for side, (one, two) in (("left", (forward, back)), ("right", (back, forward))):
+                        i = SEGMENT_INDEX[f"upper_arm_{side}"]
+                        for angle, which in ((one, 0), (two, 1)):
+                            swung = quat.multiply(quat.from_scipy(Rotation.from_rotvec([0.0, angle, 0.0])),
+                                                  base.rotation[i])
+                            if which == 0:
+                                first = first.with_rotation(f"upper_arm_{side}", swung)
+                            else:
+                                second = second.with_rotation(f"upper_arm_{side}", swung)
+                elif rotation_step:
+                    # a turn about the segment's own long axis (+z): pronation and supination of the
+                    # forearms, or internal and external rotation of the upper arms
+                    part = "forearm" if step == "forearm_rotation" else "upper_arm"
+                    amplitude = (deg(60.0) if part == "forearm" else deg(40.0)) + extra
+                    first = second = base
+                    for side in ("left", "right"):
+                        i = SEGMENT_INDEX[f"{part}_{side}"]
+                        inward = -float(side_of(f"{part}_{side}"))  # internal rotation's sign about +z
+                        for sign, which in ((1.0, 0), (-1.0, 1)):
+                            turned = quat.multiply(base.rotation[i], quat.from_scipy(
+                                Rotation.from_rotvec([0.0, 0.0, inward * sign * amplitude])))
+                            if which == 0:
+                                first = first.with_rotation(f"{part}_{side}", turned)
+                            else:
+                                second = second.with_rotation(f"{part}_{side}", turned)
+                elif step == "wrist_flexion":
+                    # flexion toward the palm and extension, about the forearm's anterior axis (x)
+                    first = second = base
+                    for side in ("left", "right"):
+                        i = SEGMENT_INDEX[f"hand_{side}"]
+                        lateral = float(side_of(f"hand_{side}"))
+                        for angle, which in ((deg(50.0) + extra, 0), (-deg(50.0) - extra, 1)):
+                            flexed = quat.multiply(quat.from_scipy(Rotation.from_rotvec([lateral * angle, 0.0, 0.0])),
+                                                   base.rotation[i])
+                            if which == 0:
+                                first = first.with_rotation(f"hand_{side}", flexed)
+                            else:
+                                second = second.with_rotation(f"hand_{side}", flexed)
+                else:
+                    bent = deg(100.0) + extra
+                    first = base
+                    for side in ("left", "right"):
+                        i = SEGMENT_INDEX[f"forearm_{side}"]
+                        turn_y = quat.from_scipy(Rotation.from_rotvec([0.0, bent, 0.0]))
+                        first = first.with_rotation(f"forearm_{side}", quat.multiply(turn_y, base.rotation[i]))
+                    second = base
+                add(now + period / 2.0, first)
+                add(now + period, second)
+                now += period
+            add(now + 1.0, base)
+            now += 1.0
+            windows.append((step, begin, now))
+            if rotation_step:  # forearms down again
+                add(now + 1.0, posture("n"))
+                now += 1.0
+    add(now + 0.5, poses[-1])
+    now += 0.5
+    motion = motion_from_keyframes(key_times, poses, rate=rate, duration=now)
+    motion = add_tremor(motion, segments=_ARM_SEGMENTS, angle_rms=var.tremor_angle_rms, frequency_hz=tremor_hz,
+                        bandwidth_hz=var.tremor_bandwidth_hz, rng=trial)
+    motion = add_sway(motion, skeleton, angle_rms=var.sway_angle_rms * sway_scale, band_hz=var.sway_band_hz,
+                      rng=trial)
+    return CalibrationTake(turn(motion, heading), tuple(windows))
