@@ -13,7 +13,8 @@ left behind:
   QTM TSV). Each subject wears one garment (one set of part constants and
   misalignments) through all of their tests; each test has its own noise.
 - ``--bvh FILE``: one take of motion capture, mapped onto the skeleton;
-  the same four files named after the take.
+  the same four files named after the take (``--speed`` plays it faster
+  or slower; ``--duration`` counts seconds of the take at its own speed).
 - ``--activity HOURS``: hours of daily movement streamed in chunks at
   constant memory; the bridge stream is appended to ``OUT/activity.bin``.
 
@@ -186,6 +187,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--motion-rate", type=float, default=None, metavar="HZ",
                         help="rate the motion is generated at (default 1000 for the protocol, 200 for "
                              "--activity, the take's own for --bvh)")
+    parser.add_argument("--speed", type=float, default=None, metavar="FACTOR",
+                        help="with --bvh: play the take at FACTOR times its speed (default 1; 0.5 is half speed; "
+                             "the frames are kept, so the motion rate is the take's times FACTOR)")
     parser.add_argument("--chunk", type=float, default=10.0, metavar="S",
                         help="chunk length of --activity, s (default 10)")
     parser.add_argument("--ideal", action="store_true", help="turn every error source off")
@@ -320,6 +324,11 @@ def _run_bvh(args: argparse.Namespace, params, out: Path) -> list[dict[str, Any]
             raise ConfigError(f"--duration: must be a positive number of seconds, got {args.duration!r}")
         keep = motion.time <= motion.time[0] + args.duration + 1e-9
         motion = type(motion)(motion.time[keep], motion.root_position[keep], motion.rotation[keep])
+    speed = getattr(args, "speed", None)
+    if speed is not None:
+        if not math.isfinite(speed) or speed <= 0.0:
+            raise ConfigError(f"--speed: must be a positive factor, got {args.speed!r}")
+        motion = type(motion)(motion.time / speed, motion.root_position, motion.rotation)
     if motion.n_samples < 3:
         raise InputError(f"{args.bvh}: the take has {motion.n_samples} frames; the garment needs at least 3")
     layout = load_layout(args.layout, skeleton=skeleton)
@@ -328,7 +337,8 @@ def _run_bvh(args: argparse.Namespace, params, out: Path) -> list[dict[str, Any]
         result = garment.run(motion)
     stem = Path(args.bvh).stem
     metadata = {"source": "bvh", "file": str(args.bvh), "height_m": skeleton.height, "seed": args.seed,
-                "layout": layout.name, "frames": take.n_frames, "frame_rate_hz": take.rate}
+                "layout": layout.name, "frames": take.n_frames, "frame_rate_hz": take.rate,
+                "speed": 1.0 if speed is None else float(speed)}
     files = _write_outputs(result, out, out, stem, metadata)
     hub = _through_hub(args, result, out, out, stem)
     return [_entry(result, files, take=stem, **({"through_hub": hub} if hub else {}))]
