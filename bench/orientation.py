@@ -1,30 +1,88 @@
-"""Orientation accuracy and speed on the shared BROAD trials.
+"""Orientation accuracy and speed of loomcap against its peers, on real and simulated data.
 
 Run from the repository root: ``python bench/orientation.py`` (with loomcap
-installed, e.g. ``.venv-fusion/bin/python bench/orientation.py``).
+installed, e.g. ``.venv-fusion/bin/python bench/orientation.py``; ``make
+bench`` installs the peers first). ``--json FILE`` writes every number.
 
-For every trial in ``../shared/data/broad`` it runs
-- loomcap's fusion filter, 9-axis and 6-axis (``orientation.fusion``);
-- the thesis method: compass heading, pitch, roll computed from the
-  accelerometer (pitch, roll) and the magnetometer (tilt-compensated
-  heading, ``field.tilt_compensated_heading``) at 10 Hz, the HMC6343's
-  rate, with the gyroscope appended in between (``orientation.thesis``);
-- VQF (``pip install vqf``; skipped with a message if it is not importable),
-  9-axis and 6-axis through its compiled batch loop ``VQF.updateBatch``.
+Three parts:
 
-Errors follow the BROAD paper: q_err = q_imu ⊗ q_opt⁻¹ in ENU; total
-2·acos|w|, heading 2·atan|z/w|, inclination 2·acos√(w²+z²), RMSE over
-``movement`` (rows with NaN reference excluded), degrees. A 6-axis estimate
-has an arbitrary heading: before its errors are computed it is turned about
-the vertical by the constant angle that is the circular mean, over the
-evaluated samples, of the heading angle 2·atan2(z, w) of q_err (for errors
-that are nearly a pure heading rotation this is the least-squares constant).
-Speed is samples per second of the batch call, best of three runs.
+1. **BROAD** (``../shared/data/broad``, the ten shared trials, 285.7 Hz).
+   Methods: loomcap's fusion filter, causal (``orientation.fusion``) and
+   offline (``orientation.estimate(..., offline=True)`` when that argument
+   exists, else "offline: not available"), 9D and 6D; the thesis method
+   (compass heading, pitch, roll from the accelerometer and
+   ``field.tilt_compensated_heading`` at 10 Hz, the HMC6343's rate, the
+   gyroscope appended between, ``orientation.thesis``); and the peers that
+   are importable (each skipped with a message otherwise):
+
+   - ``vqf`` (VQF 2.x): ``VQF(Ts).updateBatch`` (causal, compiled) and
+     ``offlineVQF(gyr, acc, mag, Ts)`` (non-causal, compiled), 9D and 6D,
+     default parameters. Inputs rad/s, m/s², µT (any unit: VQF normalises
+     the magnetometer). Output ``q_sensor→ENU`` with y toward magnetic
+     north, BROAD's frame: used as is.
+   - ``imufusion`` (x-io Fusion 1.3): ``Ahrs`` stepped sample by sample
+     from Python with the settings of its own examples (convention NWU, gain
+     0.5, gyroscope range 2000 °/s, acceleration and magnetic rejection 10°,
+     rejection timeout 5 s), ``update`` (9D) and ``update_no_magnetometer``
+     (6D). Inputs as its documentation asks: gyroscope in °/s,
+     accelerometer in g (m/s² / 9.80665), magnetometer in arbitrary units
+     (µT). Output ``q_sensor→NWU``; ``q_sensor→ENU = Rz(+90°) ⊗ q``.
+   - ``ahrs`` (0.4): ``Madgwick``, ``Mahony`` and ``EKF``, 9D, batch
+     constructors (their own Python loops), default gains/noises, sample
+     rate given as ``frequency``. Inputs as their documentation asks:
+     gyroscope rad/s, accelerometer m/s², magnetometer nT (µT × 1000; all
+     three normalise both vectors). Madgwick outputs ``q_sensor→NWU``
+     (converted as for imufusion); Mahony's reference field is
+     ``(0, |h_xy|, h_z)`` with gravity along +z, so it outputs
+     ``q_sensor→ENU`` (y magnetic north) and is used as is. The EKF is run
+     with ``frame="NED"`` and ``magnetic_ref`` = the dip angle estimated from
+     the trial's first two seconds (``asin(−f̂·m̂)`` of the mean specific
+     force and field, no reference data used), and converted by
+     ``quaternion.ned_to_enu``; its measurement model takes the
+     accelerometer along gravity (normalised reference (0, 0, 1) in NED)
+     while a real accelerometer reads specific force (+g up at rest), so it
+     is given −acc (with +acc it settles upside down, 180° off; its
+     ``frame="ENU"`` mode starts from a wrong initial heading and needs
+     about a minute to converge, so NED is used).
+
+   Errors follow the BROAD paper: q_err = q_imu ⊗ q_opt⁻¹ in ENU; total
+   2·acos|w|, heading 2·atan|z/w|, inclination 2·acos√(w²+z²), RMSE over
+   ``movement`` (rows with NaN reference excluded), degrees. A 6D estimate
+   has an arbitrary heading: it is first turned about the vertical by the
+   circular mean, over the evaluated samples, of the heading angle
+   2·atan2(z, w) of q_err. The **frame check** is the same error over the
+   rest before the movement (samples from 20 s up to the first ``movement``
+   sample): a frame or convention bug shows there as tens of degrees.
+   Speed is samples per second of the whole call, best of three runs for
+   the compiled batch calls, one run for the Python-stepped ones.
+
+2. **Magnetic disturbance** (``orientation.disturbance_scenario``, a
+   moving IMU through a +20 µT world-fixed horizontal field, 100 Hz, truth
+   in magnetic NED): the 10 s and 60 s cases, each centred in a recording
+   80 s longer than the disturbance. Heading RMSE before (from 20 s to the
+   start), during and after, and the recovery time: time after the end of
+   the disturbance until the heading error falls below 2° and stays there
+   for at least 1 s ("never" if it does not). 6D methods are turned by
+   their mean heading offset over the "before" window.
+
+3. **Virtual garment** (``loomcap.garment``, ``loomcap.accuracy``): one
+   subject (SubjectA), a few of the thesis's tests, in the lab with its
+   indoor disturbance (``GarmentParams(environment="lab",
+   packet_version=3)``: v3 packets carry the HMC6343's raw magnetometer).
+   Per-segment angle error (the study's metric against the simulated
+   optical capture) of the thesis method and of the fusion filter, both
+   computed from the garment's bridge bytes exactly as the hub would
+   (``accuracy.node_orientations_from_run(run, method=...)``): the fusion
+   filter runs on the decoded gyroscope, accelerometer and raw
+   magnetometer samples of each node.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
+import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -41,11 +99,19 @@ from loomcap import orientation as _orientation
 from loomcap import quaternion as _quaternion
 
 DEFAULT_DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "broad"
+GRAVITY = 9.80665
+
+#: q(Rz(+90°)): q_sensor→ENU = NWU_TO_ENU ⊗ q_sensor→NWU (north, the NWU x, is the ENU y).
+NWU_TO_ENU = np.array([math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)])
+
+
+# --------------------------------------------------------------------------
+# data and metrics
 
 
 def load_trial(path: Path) -> dict:
     with h5py.File(path, "r") as f:
-        return {
+        trial = {
             "name": path.stem,
             "rate": float(f.attrs["sampling_rate"]),
             "acc": np.ascontiguousarray(f["imu_acc"][:], dtype=np.float64),
@@ -54,34 +120,63 @@ def load_trial(path: Path) -> dict:
             "opt": np.asarray(f["opt_quat"][:], dtype=np.float64),
             "movement": np.asarray(f["movement"][:], dtype=bool),
         }
+    n = trial["gyr"].shape[0]
+    first_move = int(np.argmax(trial["movement"])) if trial["movement"].any() else n
+    rest = np.zeros(n, dtype=bool)
+    rest[int(20.0 * trial["rate"]):first_move] = True
+    trial["rest"] = rest & np.isfinite(trial["opt"]).all(axis=1)
+    return trial
 
 
-def _error_quaternion(q_imu_enu: np.ndarray, q_opt_enu: np.ndarray) -> np.ndarray:
-    return _quaternion.multiply(q_imu_enu, _quaternion.conjugate(q_opt_enu))
+def nwu_to_enu(q: np.ndarray) -> np.ndarray:
+    return _quaternion.multiply(np.broadcast_to(NWU_TO_ENU, q.shape), q)
+
+
+def _error_quaternion(q_imu: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    return _quaternion.multiply(q_imu, _quaternion.conjugate(q_ref))
+
+
+def heading_offset(q_imu: np.ndarray, q_ref: np.ndarray, mask: np.ndarray) -> float:
+    """Circular mean over ``mask`` of the heading angle 2·atan2(z, w) of q_err, rad."""
+    err = _error_quaternion(q_imu[mask], q_ref[mask])
+    angle = 2.0 * np.arctan2(err[:, 3], err[:, 0])
+    return float(np.arctan2(np.mean(np.sin(angle)), np.mean(np.cos(angle))))
+
+
+def turn_heading(q: np.ndarray, angle: float) -> np.ndarray:
+    turn = np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])
+    return _quaternion.multiply(np.broadcast_to(turn, q.shape), q)
 
 
 def remove_heading_offset(q_imu_enu: np.ndarray, q_opt_enu: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """The estimate turned about the vertical by the constant heading offset (circular mean)."""
-    err = _error_quaternion(q_imu_enu[mask], q_opt_enu[mask])
-    angle = 2.0 * np.arctan2(err[:, 3], err[:, 0])
-    offset = np.arctan2(np.mean(np.sin(angle)), np.mean(np.cos(angle)))
-    turn = np.array([np.cos(-offset / 2), 0.0, 0.0, np.sin(-offset / 2)])
-    return _quaternion.multiply(np.broadcast_to(turn, q_imu_enu.shape), q_imu_enu)
+    return turn_heading(q_imu_enu, -heading_offset(q_imu_enu, q_opt_enu, mask))
 
 
-def errors_deg(q_imu_enu: np.ndarray, trial: dict) -> dict:
-    """Total, heading and inclination RMSE in degrees over the movement samples."""
-    mask = trial["movement"] & np.isfinite(trial["opt"]).all(axis=1) & np.isfinite(q_imu_enu).all(axis=1)
-    err = _error_quaternion(q_imu_enu[mask], trial["opt"][mask])
+def error_angles(q_imu: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-sample total, heading and inclination error, rad (vertical = the frame's z)."""
+    err = _error_quaternion(q_imu, q_ref)
     w, z = np.abs(err[:, 0]), err[:, 3]
     total = 2.0 * np.arccos(np.clip(w, -1.0, 1.0))
-    heading = 2.0 * np.arctan(np.abs(z / w))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        heading = 2.0 * np.arctan(np.abs(z / w))
     inclination = 2.0 * np.arccos(np.clip(np.sqrt(err[:, 0] ** 2 + z ** 2), -1.0, 1.0))
+    return total, heading, inclination
 
-    def rmse(values):
-        return float(np.degrees(np.sqrt(np.mean(values ** 2))))
 
-    return {"total": rmse(total), "heading": rmse(heading), "inclination": rmse(inclination)}
+def _rmse_deg(values: np.ndarray) -> float:
+    if values.size == 0:
+        return float("nan")
+    return float(np.degrees(np.sqrt(np.mean(values ** 2))))
+
+
+def errors_deg(q_imu_enu: np.ndarray, trial: dict, mask: np.ndarray | None = None) -> dict:
+    """Total, heading and inclination RMSE in degrees over ``mask`` (default the movement samples)."""
+    if mask is None:
+        mask = trial["movement"]
+    mask = mask & np.isfinite(trial["opt"]).all(axis=1) & np.isfinite(q_imu_enu).all(axis=1)
+    total, heading, inclination = error_angles(q_imu_enu[mask], trial["opt"][mask])
+    return {"total": _rmse_deg(total), "heading": _rmse_deg(heading), "inclination": _rmse_deg(inclination)}
 
 
 def evaluation_mask(trial: dict) -> np.ndarray:
@@ -97,100 +192,398 @@ def _timed(function, repeats: int = 3):
     return result, best
 
 
-def thesis_compass(trial: dict, compass_rate_hz: float = 10.0) -> np.ndarray:
+def thesis_compass(acc: np.ndarray, mag: np.ndarray, rate: float, compass_rate_hz: float = 10.0) -> np.ndarray:
     """Heading, pitch, roll (rad, NED) from accelerometer and magnetometer, NaN between compass updates."""
-    f, m = trial["acc"], trial["mag"]
+    f, m = acc, mag
     roll = np.arctan2(-f[:, 1], -f[:, 2])
     pitch = np.arctan2(f[:, 0], np.hypot(f[:, 1], f[:, 2]))
     heading = _field.tilt_compensated_heading(m, f)
     compass = np.full((f.shape[0], 3), np.nan)
-    step = max(1, int(round(trial["rate"] / compass_rate_hz)))
+    step = max(1, int(round(rate / compass_rate_hz)))
     rows = np.arange(0, f.shape[0], step)
     compass[rows] = np.column_stack([heading, pitch, roll])[rows]
     return compass
 
 
-def run_methods(trial: dict, use_vqf: bool) -> dict:
-    rate, n = trial["rate"], trial["gyr"].shape[0]
-    mask = evaluation_mask(trial)
-    results = {}
+def estimated_dip_deg(acc: np.ndarray, mag: np.ndarray, rate: float, seconds: float = 2.0) -> float:
+    """The field's dip from the mean specific force and field over the first seconds."""
+    n = max(1, int(seconds * rate))
+    f = acc[:n].mean(axis=0)
+    m = mag[:n].mean(axis=0)
+    return float(np.degrees(np.arcsin(np.clip(-(f @ m) / (np.linalg.norm(f) * np.linalg.norm(m)), -1, 1))))
 
-    q9, seconds = _timed(lambda: _orientation.fusion(trial["gyr"], trial["acc"], trial["mag"], rate=rate))
-    results["fusion9"] = (errors_deg(_quaternion.ned_to_enu(q9), trial), n / seconds)
-    q6, seconds = _timed(lambda: _orientation.fusion(trial["gyr"], trial["acc"], None, rate=rate))
-    q6 = remove_heading_offset(_quaternion.ned_to_enu(q6), trial["opt"], mask)
-    results["fusion6"] = (errors_deg(q6, trial), n / seconds)
 
-    compass = thesis_compass(trial)
-    qt, seconds = _timed(lambda: _orientation.thesis(trial["gyr"], compass, rate=rate))
-    results["thesis"] = (errors_deg(_quaternion.ned_to_enu(qt), trial), n / seconds)
+# --------------------------------------------------------------------------
+# the methods: each takes (gyr rad/s, acc m/s², mag µT, rate Hz) and returns
+# q_sensor→ENU with ENU's y toward magnetic north
 
-    if use_vqf:
-        from vqf import VQF
 
-        def vqf9():
-            return VQF(1.0 / rate).updateBatch(trial["gyr"], trial["acc"], trial["mag"])["quat9D"]
+def _offline_supported() -> bool:
+    try:
+        return "offline" in inspect.signature(_orientation.estimate).parameters
+    except (TypeError, ValueError):
+        return False
 
-        def vqf6():
-            return VQF(1.0 / rate).updateBatch(trial["gyr"], trial["acc"])["quat6D"]
 
-        v9, seconds = _timed(vqf9)
-        results["vqf9"] = (errors_deg(np.asarray(v9), trial), n / seconds)
-        v6, seconds = _timed(vqf6)
-        v6 = remove_heading_offset(np.asarray(v6), trial["opt"], mask)
-        results["vqf6"] = (errors_deg(v6, trial), n / seconds)
-    return results
+def _imufusion_ahrs(rate: float):
+    import imufusion
+
+    ahrs = imufusion.Ahrs()
+    settings = imufusion.AhrsSettings(
+        sample_rate=rate,
+        convention=imufusion.CONVENTION_NWU,
+        gain=0.5,
+        gyroscope_range=2000.0,
+        acceleration_rejection=10.0,
+        magnetic_rejection=10.0,
+        rejection_timeout=5.0,
+    )
+    ahrs.set_settings(settings)
+    ahrs.set_sample_period(1.0 / rate)
+    return ahrs
+
+
+def imufusion_run(gyr, acc, mag, rate):
+    ahrs = _imufusion_ahrs(rate)
+    gyr_deg = np.degrees(gyr)
+    acc_g = acc / GRAVITY
+    out = np.empty((gyr.shape[0], 4))
+    if mag is None:
+        for k in range(gyr.shape[0]):
+            ahrs.update_no_magnetometer(gyr_deg[k], acc_g[k])
+            out[k] = ahrs.get_quaternion()
+    else:
+        for k in range(gyr.shape[0]):
+            ahrs.update(gyr_deg[k], acc_g[k], mag[k])
+            out[k] = ahrs.get_quaternion()
+    return nwu_to_enu(out)
+
+
+def _method_table(offline: bool) -> list[dict]:
+    """Every method: name, dims (9 or 6), run(gyr, acc, mag, rate) -> q ENU, repeats, group."""
+    methods: list[dict] = []
+
+    def fusion(mag_on: bool, off: bool):
+        def run(gyr, acc, mag, rate):
+            m = mag if mag_on else None
+            if off:
+                return _orientation.estimate(gyr, acc, m, rate=rate, method="fusion", offline=True, frame="ENU")
+            return _quaternion.ned_to_enu(_orientation.fusion(gyr, acc, m, rate=rate))
+        return run
+
+    methods.append({"name": "fusion9", "dims": 9, "run": fusion(True, False), "repeats": 3, "group": "loomcap"})
+    methods.append({"name": "fusion6", "dims": 6, "run": fusion(False, False), "repeats": 3, "group": "loomcap"})
+    if offline:
+        methods.append({"name": "fusion9off", "dims": 9, "run": fusion(True, True), "repeats": 3, "group": "loomcap"})
+        methods.append({"name": "fusion6off", "dims": 6, "run": fusion(False, True), "repeats": 3, "group": "loomcap"})
+
+    def thesis(gyr, acc, mag, rate):
+        compass = thesis_compass(acc, mag, rate)
+        return _quaternion.ned_to_enu(_orientation.thesis(gyr, compass, rate=rate))
+
+    methods.append({"name": "thesis", "dims": 9, "run": thesis, "repeats": 3, "group": "loomcap"})
+
+    try:
+        import vqf
+
+        def vqf_online(mag_on):
+            def run(gyr, acc, mag, rate):
+                if mag_on:
+                    return np.asarray(vqf.VQF(1.0 / rate).updateBatch(gyr, acc, mag)["quat9D"])
+                return np.asarray(vqf.VQF(1.0 / rate).updateBatch(gyr, acc)["quat6D"])
+            return run
+
+        def vqf_offline(mag_on):
+            def run(gyr, acc, mag, rate):
+                if mag_on:
+                    return np.asarray(vqf.offlineVQF(gyr, acc, mag, 1.0 / rate)["quat9D"])
+                return np.asarray(vqf.offlineVQF(gyr, acc, None, 1.0 / rate)["quat6D"])
+            return run
+
+        methods += [
+            {"name": "vqf9", "dims": 9, "run": vqf_online(True), "repeats": 3, "group": "vqf"},
+            {"name": "vqf6", "dims": 6, "run": vqf_online(False), "repeats": 3, "group": "vqf"},
+            {"name": "offvqf9", "dims": 9, "run": vqf_offline(True), "repeats": 3, "group": "vqf"},
+            {"name": "offvqf6", "dims": 6, "run": vqf_offline(False), "repeats": 3, "group": "vqf"},
+        ]
+    except ImportError:
+        print("vqf is not importable: VQF and offlineVQF skipped (pip install 'vqf>=2,<3')")
+
+    try:
+        import imufusion  # noqa: F401
+
+        methods += [
+            {"name": "imufus9", "dims": 9, "run": imufusion_run, "repeats": 1, "group": "imufusion"},
+            {"name": "imufus6", "dims": 6, "run": lambda g, a, m, r: imufusion_run(g, a, None, r), "repeats": 1,
+             "group": "imufusion"},
+        ]
+    except ImportError:
+        print("imufusion is not importable: x-io Fusion skipped (pip install 'imufusion>=1.2,<2')")
+
+    try:
+        from ahrs.filters import EKF, Madgwick, Mahony
+
+        def madgwick(gyr, acc, mag, rate):
+            return nwu_to_enu(np.asarray(Madgwick(gyr=gyr, acc=acc, mag=mag * 1000.0, frequency=rate).Q))
+
+        def mahony(gyr, acc, mag, rate):
+            # its reference field is (0, |h_xy|, h_z) and gravity +z: q_sensor→ENU (y magnetic north)
+            return np.asarray(Mahony(gyr=gyr, acc=acc, mag=mag * 1000.0, frequency=rate).Q)
+
+        def ekf(gyr, acc, mag, rate):
+            # its measurement model expects the accelerometer along gravity (normalised reference
+            # (0, 0, 1) in NED); a real accelerometer reads specific force, +g up at rest, hence -acc
+            dip = estimated_dip_deg(acc, mag, rate)
+            return _quaternion.ned_to_enu(np.asarray(EKF(gyr=gyr, acc=-acc, mag=mag * 1000.0, frequency=rate,
+                                                         frame="NED", magnetic_ref=dip).Q))
+
+        methods += [
+            {"name": "madgwick", "dims": 9, "run": madgwick, "repeats": 1, "group": "ahrs"},
+            {"name": "mahony", "dims": 9, "run": mahony, "repeats": 1, "group": "ahrs"},
+            {"name": "ekf", "dims": 9, "run": ekf, "repeats": 1, "group": "ahrs"},
+        ]
+    except ImportError:
+        print("ahrs is not importable: Madgwick, Mahony, EKF skipped (pip install 'ahrs>=0.4,<0.5')")
+    return methods
+
+
+#: loomcap method -> the VQF method its ratios are taken against.
+RATIO_PAIRS = (("fusion9", "vqf9"), ("fusion6", "vqf6"), ("fusion9off", "offvqf9"), ("fusion6off", "offvqf6"))
+
+
+# --------------------------------------------------------------------------
+# 1. BROAD
+
+
+def run_broad(files: list[Path], methods: list[dict], *, progress: bool = True) -> dict:
+    per_trial: dict[str, dict] = {}
+    names = [m["name"] for m in methods]
+    header = (f"{'trial':40s} {'method':10s} {'total':>7s} {'heading':>8s} {'incl':>7s} "
+              f"{'rest tot':>8s} {'samples/s':>10s}")
+    print("BROAD: RMSE in degrees over `movement`; 'rest tot' = total error over the rest before it (frame check)")
+    print(header)
+    for path in files:
+        trial = load_trial(path)
+        n = trial["gyr"].shape[0]
+        mask = evaluation_mask(trial)
+        results = {}
+        for method in methods:
+            q, seconds = _timed(lambda m=method: m["run"](trial["gyr"], trial["acc"], trial["mag"], trial["rate"]),
+                                method["repeats"])
+            q = np.asarray(q, dtype=np.float64)
+            if method["dims"] == 6:
+                q = remove_heading_offset(q, trial["opt"], mask)
+            e = errors_deg(q, trial)
+            rest = errors_deg(q, trial, trial["rest"])
+            results[method["name"]] = {"error": e, "rest": rest, "samples_per_s": n / seconds}
+            print(f"{trial['name'][:40]:40s} {method['name']:10s} {e['total']:7.2f} {e['heading']:8.2f} "
+                  f"{e['inclination']:7.2f} {rest['total']:8.2f} {n / seconds:10.3g}", flush=True)
+        per_trial[trial["name"]] = results
+    means = {}
+    print()
+    print("BROAD: mean over trials")
+    print(header)
+    for name in names:
+        e = {k: float(np.mean([per_trial[t][name]["error"][k] for t in per_trial]))
+             for k in ("total", "heading", "inclination")}
+        rest = float(np.mean([per_trial[t][name]["rest"]["total"] for t in per_trial]))
+        speed = float(np.mean([per_trial[t][name]["samples_per_s"] for t in per_trial]))
+        means[name] = {"error": e, "rest_total": rest, "samples_per_s": speed}
+        print(f"{'MEAN':40s} {name:10s} {e['total']:7.2f} {e['heading']:8.2f} {e['inclination']:7.2f} "
+              f"{rest:8.2f} {speed:10.3g}")
+    ratios = {}
+    pairs = [(a, b) for a, b in RATIO_PAIRS if a in means and b in means]
+    if pairs:
+        print()
+        print("loomcap / VQF ratios (error: < 1 is more accurate; speed: > 1 is faster)")
+    for ours, theirs in pairs:
+        e1, e2 = means[ours]["error"], means[theirs]["error"]
+        r = {k: e1[k] / e2[k] for k in ("total", "heading", "inclination")}
+        r["speed"] = means[ours]["samples_per_s"] / means[theirs]["samples_per_s"]
+        ratios[f"{ours}/{theirs}"] = r
+        print(f"{ours}/{theirs}: total {r['total']:.2f}, heading {r['heading']:.2f}, inclination "
+              f"{r['inclination']:.2f}, speed {r['speed']:.2f}")
+    return {"trials": per_trial, "mean": means, "ratios": ratios}
+
+
+# --------------------------------------------------------------------------
+# 2. magnetic disturbance
+
+
+def _recovery_s(heading_error_deg: np.ndarray, time_s: np.ndarray, stop_s: float,
+                threshold_deg: float = 2.0, hold_s: float = 1.0) -> float | None:
+    """Time after ``stop_s`` until the error is below the threshold and stays there ``hold_s``."""
+    after = time_s >= stop_s
+    t, e = time_s[after], heading_error_deg[after]
+    below = e < threshold_deg
+    if not below.any():
+        return None
+    # runs of "below": the first one lasting hold_s (or reaching the end)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], below.astype(np.int8), [0]])))
+    for start, end in zip(edges[::2], edges[1::2]):
+        if t[end - 1] - t[start] >= hold_s or end == t.shape[0]:
+            return float(t[start] - stop_s)
+    return None
+
+
+def run_disturbance(methods: list[dict], cases=(10.0, 60.0), *, rate: float = 100.0, seed: int = 0) -> dict:
+    if not hasattr(_orientation, "disturbance_scenario"):
+        print("disturbance: orientation.disturbance_scenario not available; skipped")
+        return {}
+    out: dict[str, dict] = {}
+    for disturbance_s in cases:
+        scenario = _orientation.disturbance_scenario(disturbance_s + 80.0, disturbance_s, rate=rate, seed=seed)
+        gyr, acc, mag, truth_ned, disturbed = scenario
+        t = np.asarray(scenario.time_s)
+        start, stop = float(scenario.start_s), float(scenario.stop_s)
+        before = (t >= 20.0) & (t < start)
+        during = (t >= start) & (t <= stop)
+        after = t > stop
+        print()
+        print(f"disturbance {disturbance_s:g} s (+{np.linalg.norm(scenario.disturbance_ned_uT):.0f} µT horizontal, "
+              f"from {start:g} s to {stop:g} s of {t[-1] + 1 / rate:g} s at {rate:g} Hz): heading RMSE in degrees")
+        print(f"{'method':10s} {'before':>7s} {'during':>7s} {'after':>7s} {'peak':>7s} {'recovery s':>11s}")
+        case = {}
+        for method in methods:
+            q_enu = np.asarray(method["run"](gyr, acc, mag, rate), dtype=np.float64)
+            q = _quaternion.enu_to_ned(q_enu)
+            if method["dims"] == 6:
+                q = turn_heading(q, -heading_offset(q, truth_ned, before))
+            _, heading, _ = error_angles(q, truth_ned)
+            heading_deg = np.degrees(heading)
+            recovery = _recovery_s(heading_deg, t, stop)
+            row = {"before": _rmse_deg(heading[before]), "during": _rmse_deg(heading[during]),
+                   "after": _rmse_deg(heading[after]), "peak": float(np.nanmax(heading_deg[during | after])),
+                   "recovery_s": recovery}
+            case[method["name"]] = row
+            rec = "never" if recovery is None else f"{recovery:.1f}"
+            print(f"{method['name']:10s} {row['before']:7.2f} {row['during']:7.2f} {row['after']:7.2f} "
+                  f"{row['peak']:7.2f} {rec:>11s}", flush=True)
+        out[f"{disturbance_s:g}s"] = {"start_s": start, "stop_s": stop, "rate_hz": rate, "methods": case}
+    return out
+
+
+# --------------------------------------------------------------------------
+# 3. virtual garment
+
+
+def run_garment(tests=(1, 4, 6), *, seed: int = 2011) -> dict:
+    from loomcap import accuracy
+    from loomcap.garment import GarmentParams, VirtualGarment
+    from loomcap.motion import HumanVariability, default_subjects, thesis_test
+
+    subject = default_subjects()[0]
+    skeleton = subject.skeleton()
+    params = GarmentParams(environment="lab", packet_version=3)
+    garment_seed = int(np.random.SeedSequence([seed, subject.seed]).generate_state(1)[0])
+    garment = VirtualGarment(skeleton, None, params, seed=garment_seed)
+    columns = list(accuracy.SEGMENT_COLUMNS)
+    print()
+    print(f"virtual garment: {subject.name}, lab with its indoor disturbance, v3 packets; "
+          "segment angle error, mean over frames, degrees")
+    print(f"{'test':5s} {'method':8s} " + " ".join(f"{c[:12]:>12s}" for c in columns) + f" {'mean':>7s}")
+    out: dict[str, dict] = {}
+    sums = {"thesis": [], "fusion": []}
+    for test in tests:
+        trial = np.random.default_rng(np.random.SeedSequence([seed, subject.seed, test]))
+        motion = thesis_test(test, skeleton, subject_seed=subject.seed, duration=20.0, rate=1000.0,
+                             variability=HumanVariability(), rng=trial)
+        run = garment.run(motion, trial=test)
+        mapping = accuracy.ruler_mapping_from_capture(run.ruler, level=True)
+        # what the fusion filter is fed, against the simulator's truth: each node's mean
+        # gyroscope error (the LPR530AL's uncalibrated bias, °/s) and mean accelerometer
+        # error (the ADXL345's offset, m/s²)
+        gyro_bias = np.degrees(np.linalg.norm((run.si.gyroscope - run.truth.angular_rate).mean(axis=0), axis=1))
+        acc_offset = np.linalg.norm((run.si.accelerometer - run.truth.specific_force).mean(axis=0), axis=1)
+        entry = {"sensor_errors": {"gyroscope_bias_deg_s": gyro_bias.tolist(),
+                                   "accelerometer_offset_m_s2": acc_offset.tolist(),
+                                   "nodes": list(run.node_names)}}
+        for method in ("thesis", "fusion"):
+            orientations = accuracy.node_orientations_from_run(run, method=method)
+            result = accuracy.analyse_test(orientations, run.optical, mapping, keep_series=False)
+            seg = np.asarray(result.segment_mean_deg, dtype=float)
+            entry[method] = {"segment_mean_deg": dict(zip(columns, seg.tolist())),
+                             "segment_std_deg": dict(zip(columns, np.asarray(result.segment_std_deg).tolist())),
+                             "mean_deg": float(np.nanmean(seg)), "frames_used": int(result.frames_used)}
+            sums[method].append(seg)
+            print(f"{test:<5d} {method:8s} " + " ".join(f"{v:12.2f}" for v in seg) + f" {np.nanmean(seg):7.2f}",
+                  flush=True)
+        out[str(test)] = entry
+        print(f"      inputs: gyroscope bias per node {np.min(gyro_bias):.1f}–{np.max(gyro_bias):.1f} °/s, "
+              f"accelerometer offset {np.min(acc_offset):.2f}–{np.max(acc_offset):.2f} m/s²")
+    for method, rows in sums.items():
+        if not rows:
+            continue
+        mean = np.nanmean(np.asarray(rows), axis=0)
+        out.setdefault("mean", {})[method] = dict(zip(columns, mean.tolist()))
+        print(f"{'MEAN':5s} {method:8s} " + " ".join(f"{v:12.2f}" for v in mean) + f" {np.nanmean(mean):7.2f}")
+    return {"subject": subject.name, "tests": list(tests), "environment": "lab", "packet_version": 3,
+            "seed": seed, "columns": columns, "results": out}
+
+
+# --------------------------------------------------------------------------
+
+
+def _versions() -> dict:
+    out = {}
+    for module in ("loomcap", "vqf", "imufusion", "ahrs", "numpy"):
+        try:
+            from importlib.metadata import version
+
+            out[module] = version("AHRS" if module == "ahrs" else module)
+        except Exception:  # noqa: BLE001 - a missing package is reported as such
+            out[module] = None
+    return out
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA, help="folder of BROAD .hdf5 trials")
+    parser.add_argument("--trials", nargs="+", metavar="PREFIX",
+                        help="only the BROAD trials whose names start with these (e.g. 02 30)")
+    parser.add_argument("--methods", nargs="+", metavar="NAME", help="only these methods")
+    parser.add_argument("--no-broad", action="store_true", help="skip the BROAD part")
+    parser.add_argument("--no-disturbance", action="store_true", help="skip the disturbance part")
+    parser.add_argument("--no-garment", action="store_true", help="skip the virtual-garment part")
+    parser.add_argument("--garment-tests", nargs="+", type=int, default=[1, 4, 6], metavar="N",
+                        help="thesis tests of the garment part (default 1 4 6)")
+    parser.add_argument("--json", type=Path, metavar="FILE", help="write every number to FILE")
     args = parser.parse_args(argv)
-    files = sorted(args.data.glob("*.hdf5"))
-    if not files:
-        print(f"no BROAD trials found in {args.data}", file=sys.stderr)
-        return 1
-    try:
-        import vqf  # noqa: F401
 
-        use_vqf = True
-    except ImportError:
-        use_vqf = False
-        print("vqf is not importable: VQF columns skipped (pip install vqf to compare)")
-
-    methods = ["fusion9", "fusion6", "thesis"] + (["vqf9", "vqf6"] if use_vqf else [])
-    all_results = {}
-    header = f"{'trial':44s} {'method':8s} {'total':>7s} {'heading':>8s} {'incl':>7s} {'samples/s':>12s}"
-    print("RMSE in degrees over `movement`")
-    print(header)
-    for path in files:
-        trial = load_trial(path)
-        res = run_methods(trial, use_vqf)
-        all_results[trial["name"]] = res
-        for method in methods:
-            e, speed = res[method]
-            print(f"{trial['name']:44s} {method:8s} {e['total']:7.2f} {e['heading']:8.2f} "
-                  f"{e['inclination']:7.2f} {speed:12.3g}")
-    print()
-    print("mean over trials")
-    print(header)
-    means = {}
-    for method in methods:
-        e = {k: float(np.mean([all_results[t][method][0][k] for t in all_results]))
-             for k in ("total", "heading", "inclination")}
-        speed = float(np.mean([all_results[t][method][1] for t in all_results]))
-        means[method] = (e, speed)
-        print(f"{'MEAN':44s} {method:8s} {e['total']:7.2f} {e['heading']:8.2f} {e['inclination']:7.2f} "
-              f"{speed:12.3g}")
-    if use_vqf:
-        print()
-        print("loomcap / VQF ratios (error: < 1 is more accurate; speed: > 1 is faster)")
-        for ours, theirs in (("fusion9", "vqf9"), ("fusion6", "vqf6")):
-            e1, s1 = means[ours]
-            e2, s2 = means[theirs]
-            print(f"{ours}/{theirs}: total {e1['total'] / e2['total']:.2f}, heading "
-                  f"{e1['heading'] / e2['heading']:.2f}, inclination {e1['inclination'] / e2['inclination']:.2f}, "
-                  f"speed {s1 / s2:.2f}")
+    offline = _offline_supported()
+    if not offline:
+        print("offline: not available")
+    methods = _method_table(offline)
+    if args.methods:
+        methods = [m for m in methods if m["name"] in args.methods]
+    report: dict = {"versions": _versions(), "methods": [{k: m[k] for k in ("name", "dims", "group")}
+                                                         for m in methods]}
+    if not args.no_broad:
+        files = sorted(args.data.glob("*.hdf5"))
+        if args.trials:
+            files = [f for f in files if any(f.stem.startswith(p) for p in args.trials)]
+        if not files:
+            print(f"no BROAD trials found in {args.data}", file=sys.stderr)
+            return 1
+        report["broad"] = run_broad(files, methods)
+    if not args.no_disturbance:
+        report["disturbance"] = run_disturbance(methods)
+    if not args.no_garment:
+        report["garment"] = run_garment(tuple(args.garment_tests))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(_jsonable(report), indent=2, allow_nan=False) + "\n")
+        print(f"wrote {args.json}")
     return 0
 
 

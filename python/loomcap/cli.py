@@ -22,10 +22,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "network": ("loomcap.network", "on-body and off-body network capacity (thesis chapter 4)"),
     "decode": ("loomcap.decode", "decode a bridge stream, off-body stream or raw log file"),
     "hardiron": ("loomcap.hardiron", "two-compass yard-stick hard-iron test (thesis 5.3.3, Table 5.2)"),
+    "magcal": ("loomcap.magcal", "magnetometer calibration: HMC6343 hard-iron routine, ellipsoid fit, WMM declination"),
     "simulate": ("loomcap.simulate", "simulate recordings with the virtual garment (thesis study, BVH, daily activity)"),
     "record": ("loomcap.record", "record the off-body stream from the hub (TCP, serial, file) into a raw log"),
     "report": ("loomcap.report", "run the accuracy study (thesis chapter 5) and write its HTML report"),
     "compare": ("loomcap.compare", "compare a garment recording with a lab's optical file (C3D / QTM TSV)"),
+    "ablation": ("loomcap.ablation", "the accuracy study with each error source switched off in turn"),
+    "calibrate": ("loomcap.calibration", "sensor-to-segment calibration: the accuracy study with and without it"),
+    "live": ("loomcap.live", "watch the garment move in the browser (simulator, serial, TCP or replay)"),
+    "export": ("loomcap.export", "export a garment recording to BVH, OpenSim .sto, C3D, CSV or Parquet"),
 }
 
 

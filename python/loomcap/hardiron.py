@@ -15,7 +15,10 @@ gradient) through its own residual hard and soft iron, and gives a
 tilt-compensated heading with the declination applied.
 
 ``loomcap hardiron`` prints the simulated table beside the thesis's, and
-writes the figures with ``--figures DIR``.
+writes the figures with ``--figures DIR``. A sweep recorded with real
+compasses (CSV: protractor angle, heading A, heading B, degrees) goes
+through the same analysis with ``--recorded FILE.csv``
+(:func:`read_sweep_csv`, :func:`recorded_study`).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from loomcap.errors import ConfigError
+from loomcap.errors import ConfigError, InputError
 from loomcap.field import (
     DEFAULT_SEED,
     PRESETS,
@@ -54,6 +57,8 @@ __all__ = [
     "CompassSweep",
     "YardStickResult",
     "yardstick_study",
+    "read_sweep_csv",
+    "recorded_study",
     "hardiron_table",
     "format_table",
     "figure",
@@ -286,8 +291,8 @@ class YardStickResult:
             "protractor_deg": self.protractor_deg.tolist(),
             "reference_index": self.reference_index,
             "base_heading_deg": self.base_heading_deg,
-            "local_field_ut": self.local_field_ut.tolist(),
-            "local_field_total_ut": float(np.linalg.norm(self.local_field_ut)),
+            "local_field_ut": _json_numbers(self.local_field_ut),
+            "local_field_total_ut": _json_numbers(np.linalg.norm(self.local_field_ut)),
             "compasses": [],
         }
         thesis = THESIS_TABLE_5_2.get(self.location)
@@ -298,12 +303,20 @@ class YardStickResult:
                 "rms_deg": c.rms_deg,
                 "heading_deg": c.heading_deg.tolist(),
                 "error_deg": c.error_deg.tolist(),
-                "true_error_deg": c.true_error_deg.tolist(),
+                "true_error_deg": _json_numbers(c.true_error_deg),
             }
             if thesis is not None and i < len(thesis):
                 entry["thesis_range_deg"] = thesis[i]
             out["compasses"].append(entry)
         return out
+
+
+def _json_numbers(values: Any) -> Any:
+    """Numbers (or a list of them) for JSON, NaN as None (unknown)."""
+    array = np.asarray(values, dtype=np.float64)
+    if array.ndim == 0:
+        return None if not math.isfinite(float(array)) else float(array)
+    return [None if not math.isfinite(x) else float(x) for x in array.tolist()]
 
 
 def _wrap180(angle_deg: np.ndarray) -> np.ndarray:
@@ -394,6 +407,22 @@ def yardstick_study(
             heading = np.round(heading / resolution) * resolution
         headings.append(np.mod(heading, 360.0))
 
+    reference, base, sweeps = _sweeps([c.name for c in compasses], protractor, headings, true_heading)
+    local = environment.field(pivot, disturbance=params.disturbance)
+    return YardStickResult(location=environment.name, protractor_deg=protractor,
+                           reference_index=reference, base_heading_deg=base,
+                           compasses=tuple(sweeps), local_field_ut=np.asarray(local))
+
+
+def _sweeps(names: Sequence[str], protractor: np.ndarray, headings: Sequence[np.ndarray],
+            true_heading: np.ndarray | None) -> tuple[int, float, list[CompassSweep]]:
+    """The thesis's reference point and each compass's errors from its headings (degrees).
+
+    The reference is the measured point where the first two compasses agree
+    best (their circular mean there is the base heading); with one compass,
+    its first reading. ``true_heading`` (degrees) gives ``true_error_deg``;
+    None (a recorded sweep) leaves it NaN.
+    """
     if len(headings) >= 2:
         disagreement = np.abs(_wrap180(headings[0] - headings[1]))
         reference = int(np.argmin(disagreement))
@@ -402,23 +431,126 @@ def yardstick_study(
         reference = 0
         base = float(headings[0][0])
     correct = np.mod(base + (protractor - protractor[reference]), 360.0)
-
     sweeps = []
-    for compass, heading in zip(compasses, headings):
+    for name, heading in zip(names, headings):
         error = _wrap180(heading - correct)
+        true_error = (np.full(heading.shape, np.nan) if true_heading is None
+                      else _wrap180(heading - true_heading))
         sweeps.append(CompassSweep(
-            name=compass.name,
+            name=name,
             heading_deg=heading,
             correct_heading_deg=correct,
             error_deg=error,
-            true_error_deg=_wrap180(heading - true_heading),
+            true_error_deg=true_error,
             range_deg=float(error.max() - error.min()),
             rms_deg=float(np.sqrt(np.mean(error ** 2))),
         ))
-    local = environment.field(pivot, disturbance=params.disturbance)
-    return YardStickResult(location=environment.name, protractor_deg=protractor,
-                           reference_index=reference, base_heading_deg=base,
-                           compasses=tuple(sweeps), local_field_ut=np.asarray(local))
+    return reference, base, sweeps
+
+
+def read_sweep_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """A recorded yard-stick sweep: protractor angle, heading A, heading B.
+
+    The CSV has three numeric columns, degrees: the protractor angle the
+    stick was set to and the heading each compass reported there; a first
+    row that is not numeric is a header; blank lines are skipped. More than
+    two heading columns are read as more compasses.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    protractor_deg : numpy.ndarray, shape (M,)
+        Degrees, as written (need not be sorted or evenly spaced).
+    headings_deg : numpy.ndarray, shape (M, C)
+        Each compass's heading, degrees in [0, 360).
+
+    Raises
+    ------
+    InputError
+        Naming the file and row for a short row or a non-numeric value, and
+        for fewer than 3 rows or a repeated protractor angle.
+    """
+    import csv
+
+    path = Path(path)
+    try:
+        with path.open(newline="") as handle:
+            rows = [(n, row) for n, row in enumerate(csv.reader(handle), start=1)
+                    if row and any(cell.strip() for cell in row)]
+    except OSError as error:
+        raise InputError(f"{path}: cannot read ({error.strerror})") from None
+    if rows:
+        try:
+            [float(cell) for cell in rows[0][1]]
+        except ValueError:
+            rows = rows[1:]
+    if len(rows) < 3:
+        raise InputError(f"{path}: needs at least 3 rows (protractor deg, heading A deg, heading B deg), "
+                         f"got {len(rows)}")
+    width = len(rows[0][1])
+    if width < 2:
+        raise InputError(f"{path}: row {rows[0][0]}: expected protractor angle and at least one heading")
+    values = np.empty((len(rows), width))
+    for i, (number, row) in enumerate(rows):
+        if len(row) != width:
+            raise InputError(f"{path}: row {number}: expected {width} values, got {len(row)}")
+        try:
+            values[i] = [float(cell) for cell in row]
+        except ValueError:
+            raise InputError(f"{path}: row {number}: not a number in {row!r}") from None
+        if not np.isfinite(values[i]).all():
+            raise InputError(f"{path}: row {number}: NaN or infinite value")
+    protractor = np.mod(values[:, 0], 360.0)
+    if np.unique(np.round(protractor, 6)).shape[0] != protractor.shape[0]:
+        raise InputError(f"{path}: a protractor angle appears twice")
+    return values[:, 0], np.mod(values[:, 1:], 360.0)
+
+
+def recorded_study(protractor_deg: Any, headings_deg: Any, *, location: str = "recorded",
+                   names: Sequence[str] | None = None) -> YardStickResult:
+    """The yard-stick analysis of a recorded sweep (thesis section 5.3.3).
+
+    The same reference-point method as :func:`yardstick_study`: the reading
+    where compasses A and B agree best gives the base heading, every other
+    reading is compared with base heading plus protractor rotation, and the
+    range of each compass's error is its Table 5.2 number. True north is
+    unknown, so ``true_error_deg`` is NaN.
+
+    Parameters
+    ----------
+    protractor_deg : array_like, shape (M,)
+        Protractor angle of each reading, degrees.
+    headings_deg : array_like, shape (M, C)
+        Each compass's reported heading, degrees.
+    location : str
+        Name of the place (a preset name shows the thesis's numbers beside).
+    names : sequence of str, optional
+        Compass names (default "A", "B", ...).
+
+    Returns
+    -------
+    YardStickResult
+        ``local_field_ut`` is NaN (not recorded).
+    """
+    protractor = np.asarray(protractor_deg, dtype=np.float64)
+    headings = np.asarray(headings_deg, dtype=np.float64)
+    if protractor.ndim != 1 or headings.ndim != 2 or headings.shape[0] != protractor.shape[0]:
+        raise InputError(f"recorded sweep: expected protractor (M,) and headings (M, C), got "
+                         f"{protractor.shape} and {headings.shape}")
+    if headings.shape[1] < 1 or not (np.isfinite(protractor).all() and np.isfinite(headings).all()):
+        raise InputError("recorded sweep: needs finite angles and at least one compass")
+    if names is None:
+        names = [chr(ord("A") + i) for i in range(headings.shape[1])]
+    if len(names) != headings.shape[1]:
+        raise ConfigError(f"names: expected {headings.shape[1]} names, got {len(names)}")
+    columns = [np.mod(headings[:, i], 360.0) for i in range(headings.shape[1])]
+    reference, base, sweeps = _sweeps(list(names), protractor, columns, None)
+    return YardStickResult(location=location, protractor_deg=protractor, reference_index=reference,
+                           base_heading_deg=base, compasses=tuple(sweeps),
+                           local_field_ut=np.full(3, np.nan))
 
 
 def hardiron_table(
@@ -511,16 +643,18 @@ def figure(result: YardStickResult, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
-    angle = np.append(result.protractor_deg, 360.0)
+    order = np.argsort(np.mod(result.protractor_deg, 360.0), kind="stable")
+    sorted_angle = np.mod(result.protractor_deg, 360.0)[order]
+    angle = np.append(sorted_angle, sorted_angle[0] + 360.0)
     thesis = THESIS_TABLE_5_2.get(result.location)
     for i, (compass, style) in enumerate(zip(result.compasses, ("o-", "s--", "^-."))):
-        error = np.append(compass.error_deg, compass.error_deg[0])
+        error = np.append(compass.error_deg[order], compass.error_deg[order][0])
         label = f"compass {compass.name}: range {compass.range_deg:.1f}°"
         if thesis is not None and i < len(thesis):
             label += f" (thesis {thesis[i]:.1f}°)"
         ax.plot(angle, error, style, markersize=3.5, linewidth=1.2, label=label)
     ax.axhline(0.0, color="0.5", linewidth=0.8)
-    ax.axvline(result.protractor_deg[result.reference_index], color="0.7", linewidth=0.8,
+    ax.axvline(np.mod(result.protractor_deg[result.reference_index], 360.0), color="0.7", linewidth=0.8,
                linestyle=":")
     ax.set_xlim(0.0, 360.0)
     ax.set_xticks(np.arange(0, 361, 45))
@@ -561,6 +695,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--step", type=float, default=YardStickParams.step_deg, metavar="DEG",
                         help="protractor step in degrees (default 10)")
     parser.add_argument("--figures", metavar="DIR", help="write the PNG figures into DIR")
+    parser.add_argument("--recorded", metavar="CSV",
+                        help="analyse a recorded sweep instead of simulating: CSV of protractor angle, "
+                             "heading A, heading B (degrees)")
+    parser.add_argument("--recorded-location", metavar="NAME", default="recorded",
+                        help="place of the recorded sweep; a preset name shows the thesis's range beside "
+                             "(default 'recorded')")
     parser.add_argument("--json", action="store_true",
                         help="print the results as JSON (nothing else on stdout)")
 
@@ -569,12 +709,23 @@ def run(args: argparse.Namespace) -> int:
     """Run ``loomcap hardiron``; returns the exit status (0)."""
     locations = tuple(args.location) if getattr(args, "location", None) else PRESETS
     params = YardStickParams(step_deg=getattr(args, "step", YardStickParams.step_deg))
-    results = hardiron_table(seed=getattr(args, "seed", DEFAULT_SEED), locations=locations,
-                             params=params)
+    if getattr(args, "recorded", None):
+        protractor, headings = read_sweep_csv(args.recorded)
+        results = [recorded_study(protractor, headings,
+                                  location=getattr(args, "recorded_location", "recorded"))]
+    else:
+        results = hardiron_table(seed=getattr(args, "seed", DEFAULT_SEED), locations=locations,
+                                 params=params)
     paths: list[Path] = []
     if getattr(args, "figures", None):
         paths = write_figures(results, args.figures)
-    if getattr(args, "json", False):
+    if getattr(args, "json", False) and getattr(args, "recorded", None):
+        out_recorded: dict[str, Any] = {"recorded": str(args.recorded),
+                                        "locations": [r.as_dict() for r in results]}
+        if paths:
+            out_recorded["figures"] = [str(p) for p in paths]
+        print(json.dumps(out_recorded, indent=2))
+    elif getattr(args, "json", False):
         out: dict[str, Any] = {
             "seed": args.seed,
             "params": asdict(params),
