@@ -47,6 +47,7 @@ __all__ = [
     "parse_bvh",
     "write_bvh",
     "bvh_forward_kinematics",
+    "resample_motion",
 ]
 
 #: Names of the translation channels (file length unit).
@@ -1038,6 +1039,7 @@ def motion_from_bvh(
     rate: float | None = None,
     mapping=None,
     length_unit: float | None = None,
+    speed: float = 1.0,
 ):
     """Maps a BVH take onto loomcap's skeleton: a :class:`loomcap.body.Motion` in W.
 
@@ -1070,13 +1072,21 @@ def motion_from_bvh(
         height (its leg length / 0.491, clipped to the plausible adult
         range).
     rate : float, optional
-        Output rate, Hz; default the take's own (``1 / frame_time``).
-        Other rates resample (slerp for rotations, cubic spline for the root).
+        Output rate, Hz, of the motion as played (after ``speed``); default
+        the take's own times ``speed`` (every frame kept). Other rates
+        resample by :func:`resample_motion` (C² splines: a rotation spline
+        for the rotations, a cubic spline for the root), so the angular
+        rates and the accelerations of the resampled motion stay continuous.
     mapping : dict, optional
         Segment name → :class:`BoneSource` (or a 3-tuple frame, start, end);
         ``pelvis`` is required. Default :func:`select_mapping`.
     length_unit : float, optional
         m per file unit; default :func:`estimate_length_unit`.
+    speed : float
+        Playback factor (dimensionless, > 0): frame ``k`` is at
+        ``k · frame_time / speed`` s (0.5 plays the take at half its speed).
+        Applied before resampling, so ``rate`` is the rate of the played
+        motion.
 
     Returns
     -------
@@ -1088,7 +1098,7 @@ def motion_from_bvh(
     ------
     loomcap.errors.ConfigError
         A take without frames, a mapping naming unknown segments or joints,
-        a zero-length bone, a bad rate or unit.
+        a zero-length bone, a bad rate, speed or unit.
     """
     from loomcap.body import (  # imported here: body is heavier than the file codec
         HEIGHT_RANGE_M,
@@ -1103,6 +1113,12 @@ def motion_from_bvh(
         raise ConfigError(f"take: expected a BvhTake, got {type(take).__name__}")
     if take.n_frames < 1:
         raise ConfigError(f"{take.source}: the take has no frames")
+    try:
+        factor = float(speed)
+    except (TypeError, ValueError):
+        raise ConfigError(f"speed: expected a playback factor, got {speed!r}") from None
+    if not math.isfinite(factor) or factor <= 0.0:
+        raise ConfigError(f"speed: must be a positive playback factor, got {speed!r}")
     if mapping is None:
         mapping = select_mapping(take)
     if not isinstance(mapping, dict):
@@ -1192,15 +1208,82 @@ def motion_from_bvh(
             world[:, s], scalar_first=True
         )
         local[:, s] = relative.as_quat(scalar_first=True)
-    motion = Motion(take.time, root_position, local)
+    motion = Motion(take.time / factor, root_position, local)
     if rate is None:
         return motion
+    if n_frames < 2:
+        raise ConfigError(f"{take.source}: a take of one frame cannot be resampled; pass rate=None")
+    return resample_motion(motion, rate)
+
+
+def resample_motion(motion, rate: float):
+    """A :class:`loomcap.body.Motion` resampled at a uniform rate by C² splines.
+
+    Each segment's rotation follows a cubic rotation spline through the
+    samples (:class:`scipy.spatial.transform.RotationSpline`: the rotation,
+    its angular rate and its angular acceleration are continuous), the root
+    position a not-a-knot cubic spline (linear between two samples). Both
+    pass through every input sample exactly.
+
+    Piecewise slerp (:meth:`loomcap.body.Motion.resample`) is the wrong tool
+    for a sensor simulation: its angular rate is constant between samples
+    and jumps at each one, so a point on a segment has a velocity kink at
+    every input sample and the second derivative the garment takes for its
+    accelerometers and compasses has a spike of about Δv / Δt there, the
+    larger the finer the output rate (see ``docs/formats.md``, "Resampling a
+    take").
+
+    Parameters
+    ----------
+    motion : loomcap.body.Motion
+        At least 2 samples; the rotations as :class:`~loomcap.body.Motion`
+        defines them (either sign of each quaternion).
+    rate : float
+        Output rate, Hz, > 0.
+
+    Returns
+    -------
+    loomcap.body.Motion
+        Samples at ``time[0] + k / rate`` s, ``k = 0 .. floor(duration · rate)``;
+        each quaternion (w, x, y, z) on the sign of the input sample at or
+        before it (no q / −q flips).
+
+    Raises
+    ------
+    loomcap.errors.ConfigError
+        Not a Motion, fewer than 2 samples, or a bad rate.
+    """
+    from scipy.interpolate import CubicSpline
+    from scipy.spatial.transform import RotationSpline
+
+    from loomcap.body import Motion
+
+    if not isinstance(motion, Motion):
+        raise ConfigError(f"motion: expected a loomcap.body.Motion, got {type(motion).__name__}")
     try:
         target = float(rate)
     except (TypeError, ValueError):
         raise ConfigError(f"rate: expected a rate in Hz, got {rate!r}") from None
     if not math.isfinite(target) or target <= 0.0:
         raise ConfigError(f"rate: must be a positive number of Hz, got {rate!r}")
-    if n_frames < 2:
-        raise ConfigError(f"{take.source}: a take of one frame cannot be resampled; pass rate=None")
-    return motion.resample(target)
+    if motion.n_samples < 2:
+        raise ConfigError(f"motion: {motion.n_samples} sample cannot be resampled; it needs at least 2")
+    time = motion.time
+    n = int(math.floor(motion.duration * target + 1e-9)) + 1
+    times = np.minimum(time[0] + np.arange(n) / target, time[-1])
+    before = np.clip(np.searchsorted(time, times, side="right") - 1, 0, motion.n_samples - 1)
+    n_segments = motion.rotation.shape[1]
+    rotation = np.empty((n, n_segments, 4))
+    for s in range(n_segments):
+        q = motion.rotation[:, s]
+        spline = RotationSpline(time, Rotation.from_quat(q, scalar_first=True))
+        out = spline(times).as_quat(scalar_first=True)
+        flip = np.sum(out * q[before], axis=-1) < 0.0
+        out[flip] *= -1.0
+        rotation[:, s] = out
+    if motion.n_samples >= 3:
+        root = CubicSpline(time, motion.root_position, axis=0)(times)
+    else:
+        u = ((times - time[0]) / (time[1] - time[0]))[:, None]
+        root = motion.root_position[0] + u * (motion.root_position[1] - motion.root_position[0])
+    return Motion(times, root, rotation)

@@ -580,3 +580,129 @@ def test_mapping_errors_name_the_problem():
         bvh.motion_from_bvh(take, mapping=SMALL_MAPPING, length_unit=-1.0)
     with pytest.raises(LoomcapError, match="rate"):
         bvh.motion_from_bvh(take, mapping=SMALL_MAPPING, length_unit=0.01, rate=0.0)
+
+
+# ----------------------------------------------------------------- resampling and playback speed
+#
+# Oracle: a rotation known in closed form (scipy's Rotation of an angle θ(t) about a fixed axis), its
+# angular rate θ'(t) and angular acceleration θ''(t) by hand. Piecewise slerp between the samples gives
+# the right rotation at the samples but an angular rate constant between them that jumps at each one;
+# a motion resampled for a sensor simulation must keep the rate and the acceleration continuous.
+
+from scipy.spatial.transform import Rotation as _Rotation  # noqa: E402
+from scipy.spatial.transform import Slerp as _Slerp  # noqa: E402
+
+_AXIS = np.array([2.0, -1.0, 2.0]) / 3.0
+
+
+def _swinging_motion(times: np.ndarray, *, canonical: bool) -> body.Motion:
+    """The pelvis turning θ(t) = 2 sin(2π t) + 3 t rad about :data:`_AXIS` (it passes 180° and beyond,
+    so canonical quaternions (w >= 0) flip sign between samples), every other segment at rest."""
+    theta = 2.0 * np.sin(2.0 * np.pi * times) + 3.0 * times
+    rotation = np.tile([1.0, 0.0, 0.0, 0.0], (times.shape[0], len(body.SEGMENTS), 1))
+    rotation[:, 0] = _Rotation.from_rotvec(theta[:, None] * _AXIS).as_quat(canonical=canonical, scalar_first=True)
+    return body.Motion(times, np.zeros((times.shape[0], 3)), rotation)
+
+
+def _rates(q: np.ndarray, h: float) -> np.ndarray:
+    """Angular rate (T-1,) rad/s about _AXIS between consecutive samples, by scipy's relative rotations."""
+    r = _Rotation.from_quat(q, scalar_first=True)
+    return (r[:-1].inv() * r[1:]).as_rotvec() @ _AXIS / h
+
+
+def test_resampled_rotation_matches_the_closed_form_through_sign_flips():
+    knots = np.arange(0.0, 2.0 + 1e-9, 0.05)  # 20 Hz, as sparse as a slowed take
+    coarse = _swinging_motion(knots, canonical=True)
+    assert (np.sum(coarse.rotation[1:, 0] * coarse.rotation[:-1, 0], axis=1) < 0).any()  # q / −q flips
+    fine = bvh.resample_motion(coarse, 1000.0)
+    assert fine.n_samples == 2001
+    np.testing.assert_allclose(np.diff(fine.time), 1e-3, atol=1e-12)
+    exact = _swinging_motion(fine.time, canonical=True)
+    error = (_Rotation.from_quat(fine.rotation[:, 0], scalar_first=True).inv()
+             * _Rotation.from_quat(exact.rotation[:, 0], scalar_first=True)).magnitude()
+    assert np.degrees(error).max() < 0.5
+    # through every input sample exactly, on the input's sign
+    np.testing.assert_allclose(fine.rotation[::50], coarse.rotation, atol=1e-12)
+    # the output changes sign only where the input does, at an input sample
+    flips_in = np.flatnonzero(np.sum(coarse.rotation[1:, 0] * coarse.rotation[:-1, 0], axis=1) < 0) + 1
+    flips_out = np.flatnonzero(np.sum(fine.rotation[1:, 0] * fine.rotation[:-1, 0], axis=1) < 0) + 1
+    np.testing.assert_array_equal(flips_out, 50 * flips_in)
+
+
+def test_resampled_angular_rate_and_acceleration_stay_continuous():
+    h_coarse, h_fine = 0.05, 1e-3
+    knots = np.arange(0.0, 2.0 + 1e-9, h_coarse)
+    coarse = _swinging_motion(knots, canonical=False)
+    fine = bvh.resample_motion(coarse, 1.0 / h_fine)
+    t_mid = fine.time[:-1] + h_fine / 2
+    true_rate = 4.0 * np.pi * np.cos(2.0 * np.pi * t_mid) + 3.0
+    inner = (t_mid > 0.1) & (t_mid < 1.9)  # away from the not-a-knot ends
+    rate = _rates(fine.rotation[:, 0], h_fine)
+    assert np.abs(rate - true_rate)[inner].max() < 0.05 * np.abs(true_rate).max()
+    # the angular acceleration: slerp's jumps in rate would make spikes of about Δω / h_fine here
+    acceleration = np.diff(rate) / h_fine
+    true_acceleration = -8.0 * np.pi ** 2 * np.sin(2.0 * np.pi * fine.time[1:-1])
+    inner = (fine.time[1:-1] > 0.1) & (fine.time[1:-1] < 1.9)
+    assert np.abs(acceleration - true_acceleration)[inner].max() < 0.25 * np.abs(true_acceleration).max()
+    # the same check fails for scipy's piecewise slerp, the interpolation this replaces
+    slerped = _Slerp(knots, _Rotation.from_quat(coarse.rotation[:, 0], scalar_first=True))(fine.time)
+    slerp_acceleration = np.diff(_rates(slerped.as_quat(scalar_first=True), h_fine)) / h_fine
+    assert np.abs(slerp_acceleration - true_acceleration)[inner].max() > 5.0 * np.abs(true_acceleration).max()
+
+
+def test_resample_motion_rejects_bad_input():
+    motion = _swinging_motion(np.array([0.0]), canonical=True)
+    with pytest.raises(ConfigError, match="at least 2"):
+        bvh.resample_motion(motion, 100.0)
+    with pytest.raises(ConfigError, match="rate"):
+        bvh.resample_motion(_swinging_motion(np.array([0.0, 0.1]), canonical=True), -5.0)
+    with pytest.raises(ConfigError, match="Motion"):
+        bvh.resample_motion("not a motion", 100.0)
+
+
+def test_speed_applies_before_resampling():
+    take = bvh.parse_bvh(SMALL, source="small.bvh")
+    native = bvh.motion_from_bvh(take, mapping=SMALL_MAPPING, length_unit=0.01)
+    slowed = bvh.motion_from_bvh(take, mapping=SMALL_MAPPING, length_unit=0.01, speed=0.25)
+    np.testing.assert_allclose(slowed.time, [0.0, 0.04])
+    np.testing.assert_array_equal(slowed.rotation, native.rotation)
+    played = bvh.motion_from_bvh(take, mapping=SMALL_MAPPING, length_unit=0.01, speed=0.25, rate=100.0)
+    np.testing.assert_allclose(played.time, [0.0, 0.01, 0.02, 0.03, 0.04], atol=1e-12)  # 100 Hz as played
+    # two frames: the spline is the geodesic, so halfway is scipy's slerp halfway
+    for s in range(len(body.SEGMENTS)):
+        oracle = _Slerp([0.0, 0.04], _Rotation.from_quat(native.rotation[:, s], scalar_first=True))([0.02])
+        got = _Rotation.from_quat(played.rotation[2:3, s], scalar_first=True)
+        assert np.degrees((got.inv() * oracle).magnitude()).max() < 1e-6
+    for bad in (0.0, -1.0, float("nan"), "fast"):
+        with pytest.raises(ConfigError, match="speed"):
+            bvh.motion_from_bvh(take, mapping=SMALL_MAPPING, length_unit=0.01, speed=bad)
+
+
+@needs_cmu
+def test_slowed_cmu_take_resampled_follows_like_the_kept_frames(cmu):
+    """The dance at 1/8 speed resampled to 200 Hz through the ideal garment: as close to the take as
+    with the frames kept (docs/formats.md: piecewise slerp gave 16°, 39° and 45° here)."""
+    from scipy.spatial.transform import Rotation
+
+    from loomcap import accuracy, export
+    from loomcap.garment import GarmentParams, VirtualGarment
+    from loomcap.joints import segment_orientations
+    from loomcap.layout import load_layout
+
+    skeleton = body.Skeleton.from_height(1.78)
+    motion = bvh.motion_from_bvh(cmu, skeleton, rate=200.0, speed=0.125)
+    keep = motion.time <= 12.0 + 1e-9
+    motion = body.Motion(motion.time[keep], motion.root_position[keep], motion.rotation[keep])
+    np.testing.assert_allclose(np.diff(motion.time), 1.0 / 200.0, atol=1e-9)
+    layout = load_layout("full_body", skeleton=skeleton)
+    run = VirtualGarment(skeleton, layout, GarmentParams.ideal(optical_enabled=False), seed=3).run(motion)
+    nodes = accuracy.node_orientations_from_run(run)
+    segments = segment_orientations(export.nominal_segment_orientations(nodes, layout), layout)
+    truth = run.truth.segment_orientation
+    bounds = {"pelvis": 1.5, "thigh_left": 1.5, "thigh_right": 3.0, "shank_left": 1.5, "shank_right": 3.0,
+              "foot_left": 2.0, "foot_right": 8.0}
+    for name, bound in bounds.items():
+        s = body.SEGMENT_INDEX[name]
+        error = (Rotation.from_quat(segments[50:, s], scalar_first=True).inv()
+                 * Rotation.from_quat(truth[50:, s], scalar_first=True)).magnitude()
+        assert np.degrees(np.sqrt(np.mean(error ** 2))) < bound, name
