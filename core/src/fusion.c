@@ -77,7 +77,7 @@ lc_fusion_params lc_fusion_default_params(void)
     p.rest_filter_tau_s = 0.5;
     p.rest_time_s = 1.5;
     p.tau_bias_s = 3.0;
-    p.bias_max_rad_s = 2.0 * LC_FUSION_PI / 180.0;
+    p.bias_max_rad_s = 10.0 * LC_FUSION_PI / 180.0;
     p.magnetic_norm_tolerance = 0.1;
     p.magnetic_dip_tolerance_rad = 10.0 * LC_FUSION_PI / 180.0;
     p.tau_magnetic_reference_s = 20.0;
@@ -112,6 +112,7 @@ lc_status lc_fusion_init(lc_fusion_state *state)
     memset(state, 0, sizeof *state);
     state->strapdown = lc_quat_identity();
     state->inclination = lc_quat_identity();
+    for (int i = 0; i < 3; i++) state->bias_uncertainty[i] = 1.0;
     return LC_OK;
 }
 
@@ -143,7 +144,14 @@ static void lc_fusion_rest(const lc_fusion_params *p, const lc_fusion_gains *g, 
         double df = f[i] - s->rest_accelerometer_lowpass[i];
         gyro_dev2 += dw * dw;
         acc_dev2 += df * df;
-        if (fabs(s->rest_gyroscope_lowpass[i]) > p->bias_max_rad_s) slow = 0;
+        /* Slow: the low-pass rate is a bias the part can have and lies
+         * within the bias estimate's uncertainty (plus the rest threshold)
+         * of the estimate, so an unlearned bias never hides a still start
+         * and a learned one keeps slow turns from counting as rest. */
+        if (fabs(s->rest_gyroscope_lowpass[i]) > p->bias_max_rad_s ||
+            fabs(s->rest_gyroscope_lowpass[i] - s->bias_rad_s[i]) >
+                p->rest_gyroscope_rad_s + p->bias_max_rad_s * s->bias_uncertainty[i])
+            slow = 0;
     }
     int steady = slow && gyro_dev2 <= p->rest_gyroscope_rad_s * p->rest_gyroscope_rad_s &&
                  acc_dev2 <= p->rest_accelerometer_m_s2 * p->rest_accelerometer_m_s2;
@@ -156,11 +164,22 @@ static void lc_fusion_rest(const lc_fusion_params *p, const lc_fusion_gains *g, 
         s->bias_motion_time_s = 2.0 * p->tau_bias_motion_s;
         s->bias_heading_time_s = 2.0 * p->tau_bias_heading_s;
     }
+    /* Each axis's gain is that of a Kalman update of a constant from the
+     * low-pass rate: the bias variance (bias_max u)^2 against a measurement
+     * variance rest_gyroscope^2 (the slow motion rest still admits), and at
+     * least the gain of tau_bias_s. An unlearned bias thus jumps to the rest
+     * rate at once; a learned one follows it with tau_bias_s. The variance
+     * falls by the factor 1 - gain. */
+    double measurement = p->rest_gyroscope_rad_s * p->rest_gyroscope_rad_s;
     for (int i = 0; i < 3; i++) {
-        double b = s->bias_rad_s[i] + g->bias * (s->rest_gyroscope_lowpass[i] - s->bias_rad_s[i]);
+        double sigma = p->bias_max_rad_s * s->bias_uncertainty[i];
+        double kb = sigma * sigma / (sigma * sigma + measurement);
+        if (kb < g->bias) kb = g->bias;
+        double b = s->bias_rad_s[i] + kb * (s->rest_gyroscope_lowpass[i] - s->bias_rad_s[i]);
         if (b > p->bias_max_rad_s) b = p->bias_max_rad_s;
         if (b < -p->bias_max_rad_s) b = -p->bias_max_rad_s;
         s->bias_rad_s[i] = b;
+        s->bias_uncertainty[i] *= sqrt(1.0 - kb);
     }
 }
 
@@ -226,7 +245,14 @@ static void lc_fusion_incline(const lc_fusion_gains *g, lc_fusion_state *s, cons
 static int lc_fusion_heading_check(const lc_fusion_params *p, const lc_fusion_gains *g, lc_fusion_state *s,
                                    double error, double dt_s)
 {
-    double allowed = p->heading_tolerance_rad + s->heading_allowance_rad;
+    /* A bias error b about the vertical makes the heading correction lag
+     * the gyroscope's drift by b tau_magnetometer_s (a first-order loop
+     * following a ramp). The drift the correction is following, its
+     * low-pass rate, widens the bound by that lag, so an unlearned bias
+     * never makes the filter reject a clean magnetometer, while a jump of
+     * the heading (which the low-pass rate does not follow) is caught. */
+    double drift = fabs(s->heading_rate_rad_s);
+    double allowed = p->heading_tolerance_rad + s->heading_allowance_rad + p->tau_magnetometer_s * drift;
     if ((double)s->magnetometer_samples < g->magnetometer_settled || fabs(error) <= allowed) {
         s->heading_disturbance = 0;
         s->heading_reject_duration_s = 0.0;
@@ -236,7 +262,7 @@ static int lc_fusion_heading_check(const lc_fusion_params *p, const lc_fusion_ga
     }
     s->heading_disturbance = 1;
     s->heading_reject_duration_s += dt_s;
-    s->heading_allowance_rad += p->heading_drift_rad_s * dt_s;
+    s->heading_allowance_rad += (p->heading_drift_rad_s + drift) * dt_s;
     double away = lc_fusion_wrap(error - s->heading_candidate_rad);
     if (s->heading_candidate_duration_s > 0.0 && fabs(away) <= p->heading_tolerance_rad) {
         s->heading_candidate_rad = lc_fusion_wrap(s->heading_candidate_rad + g->magnetometer * away);
@@ -252,6 +278,7 @@ static int lc_fusion_heading_check(const lc_fusion_params *p, const lc_fusion_ga
     s->heading_reject_duration_s = 0.0;
     s->heading_candidate_duration_s = 0.0;
     s->heading_allowance_rad = 0.0;
+    s->heading_rate_rad_s = 0.0;
     s->magnetometer_samples = 0;
     return 1;
 }
@@ -308,12 +335,16 @@ static double lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains
         s->magnetic_norm_uT += kr * (norm - s->magnetic_norm_uT);
         s->magnetic_dip_rad += kr * (dip - s->magnetic_dip_rad);
         *flags |= LC_FUSION_FLAG_MAGNETOMETER_USED;
+        /* The rate at which the correction follows the gyroscope's heading
+         * drift, low-pass filtered as the correction is (a running mean
+         * while it starts, then tau_magnetometer_s), rad/s. */
+        s->heading_rate_rad_s += k * (step / dt_s - s->heading_rate_rad_s);
         return settled ? step : 0.0;
     }
 
     s->magnetic_disturbance = 1;
     s->heading_reject_duration_s += dt_s;
-    s->heading_allowance_rad += p->heading_drift_rad_s * dt_s;
+    s->heading_allowance_rad += (p->heading_drift_rad_s + fabs(s->heading_rate_rad_s)) * dt_s;
     *flags |= LC_FUSION_FLAG_MAGNETIC_DISTURBANCE;
     int consistent = s->candidate_duration_s > 0.0 &&
                      fabs(norm - s->candidate_norm_uT) <= p->magnetic_norm_tolerance * s->candidate_norm_uT &&
@@ -337,6 +368,7 @@ static double lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains
         s->heading_reject_duration_s = 0.0;
         s->heading_candidate_duration_s = 0.0;
         s->heading_allowance_rad = 0.0;
+        s->heading_rate_rad_s = 0.0;
         s->heading_disturbance = 0;
     }
     return 0.0;
@@ -380,6 +412,16 @@ static void lc_fusion_bias_in_motion(const lc_fusion_params *p, const lc_fusion_
         if (value > p->bias_max_rad_s) value = p->bias_max_rad_s;
         if (value < -p->bias_max_rad_s) value = -p->bias_max_rad_s;
         s->bias_rad_s[i] = value;
+        /* The uncertainty of each sensor axis shrinks by the gain times how
+         * much of that axis each correction observes (its squared
+         * regressor: horizontal for the inclination, vertical for the
+         * heading). */
+        double tilt_seen = s->tilt_regressor[i] * s->tilt_regressor[i] +
+                           s->tilt_regressor[3 + i] * s->tilt_regressor[3 + i];
+        double turn_seen = s->turn_regressor[i] * s->turn_regressor[i];
+        double shrink = (1.0 - k_tilt * (tilt_seen < 1.0 ? tilt_seen : 1.0)) *
+                        (1.0 - k_turn * (turn_seen < 1.0 ? turn_seen : 1.0));
+        s->bias_uncertainty[i] *= shrink;
     }
 }
 
@@ -478,6 +520,7 @@ static void lc_fusion_reverse(lc_fusion_state *s)
         s->bias_rad_s[i] = -s->bias_rad_s[i];
         s->rest_gyroscope_lowpass[i] = -s->rest_gyroscope_lowpass[i];
     }
+    s->heading_rate_rad_s = -s->heading_rate_rad_s;
 }
 
 lc_status lc_fusion_offline(const lc_fusion_params *params, size_t count, const double *gyroscope_rad_s,

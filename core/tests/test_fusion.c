@@ -129,7 +129,7 @@ static void test_bias_is_learned_at_rest(void)
     lc_fusion_params p = lc_fusion_default_params();
     lc_fusion_state s;
     CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
-    const double bias[3] = {0.01, -0.02, 0.005}; /* rad/s, below bias_max 2 deg/s */
+    const double bias[3] = {0.01, -0.02, 0.005}; /* rad/s, below bias_max 10 deg/s */
     lc_quat truth = lc_quat_from_heading_pitch_roll(200.0 * DEG, -5.0 * DEG, 40.0 * DEG);
     double f[3], m[3];
     readings(truth, f, m);
@@ -151,8 +151,11 @@ static void test_bias_is_learned_at_rest(void)
     /* The learned bias keeps a gyro-only (6-axis) heading from drifting. The
      * heading drifts at the bias's component along the vertical, b . v with
      * v = truth* (x) (0, 0, 1) (x) truth: over 60 s without learning by
-     * 60 b.v; with learning by about b.v (1.5 + 3) s (the time to rest plus
-     * the integral of the exponentially decaying bias error, tau 3 s). */
+     * 60 b.v; with learning by about b.v 1.5 s: the time to rest, after
+     * which the unlearned bias (uncertainty bias_max = 10 deg/s against the
+     * rest threshold 2 deg/s) takes the rest rate with gain 100/104 at once;
+     * the remaining 4 % goes within a few samples (the gain falls as the
+     * variance does: 1/2, 1/3, ...), so nothing measurable is added. */
     lc_vec3 down = {0.0, 0.0, 1.0};
     lc_vec3 vertical = lc_quat_rotate(lc_quat_conjugate(truth), down);
     double vertical_bias = fabs(bias[0] * vertical.x + bias[1] * vertical.y + bias[2] * vertical.z);
@@ -167,7 +170,7 @@ static void test_bias_is_learned_at_rest(void)
         }
         lc_quat turn = lc_quat_multiply(q, lc_quat_conjugate(first)); /* earth-frame change */
         double heading_drift = 2.0 * fabs(atan2(turn.z, turn.w));
-        double expected = vertical_bias * (learn ? 4.5 : 60.0 - 0.01);
+        double expected = vertical_bias * (learn ? 1.5 : 60.0 - 0.01);
         CHECK_NEAR(heading_drift, expected, 0.05 * expected);
     }
 }
@@ -268,6 +271,54 @@ static void add_east_field(lc_quat truth, double m[3])
     m[0] += extra.x;
     m[1] += extra.y;
     m[2] += extra.z;
+}
+
+/* A level sensor turning about the vertical at 0.3 rad/s (17 deg/s: never at
+ * rest) whose z gyroscope reads 3 deg/s high, with a clean field. The
+ * heading correction lags the drift by about 3 deg/s x tau_magnetometer_s =
+ * 27 deg, beyond heading_tolerance_rad (10 deg); the bound follows the
+ * drift the correction is tracking, so the field is never rejected, the
+ * heading part learns the bias (beyond the old 2 deg/s bias_max) and the
+ * error falls. */
+static void test_unlearned_bias_keeps_a_clean_field(void)
+{
+    lc_fusion_params p = lc_fusion_default_params();
+    lc_fusion_state s;
+    CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
+    const double rate = 0.3, bias = 3.0 * DEG;
+    lc_quat q = lc_quat_identity(), truth = lc_quat_identity();
+    int rejected = 0;
+    double worst_late = 0.0;
+    for (int k = 0; k < (int)(120.0 * RATE_HZ); k++) {
+        double t = (double)(k + 1) / RATE_HZ;
+        truth = lc_quat_from_heading_pitch_roll(rate * t, 0.0, 0.0);
+        double f[3], m[3];
+        readings(truth, f, m);
+        const double w[3] = {0.0, 0.0, rate + bias};
+        CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, m, 1.0 / RATE_HZ, &q), LC_OK);
+        rejected += s.heading_disturbance || s.magnetic_disturbance;
+        CHECK_EQ_INT(s.at_rest, 0);
+        if (t >= 100.0 && rotation_distance(q, truth) > worst_late) worst_late = rotation_distance(q, truth);
+    }
+    CHECK_EQ_INT(rejected, 0);
+    CHECK_NEAR(s.bias_rad_s[2], bias, 0.2 * DEG);
+    CHECK(worst_late < 2.0 * DEG);
+    /* With the heading bound of the fixed tolerance and allowance alone (no
+     * drift term: the drift rate forced to zero at every sample) the same
+     * run rejects the field. */
+    CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
+    rejected = 0;
+    for (int k = 0; k < (int)(120.0 * RATE_HZ); k++) {
+        double t = (double)(k + 1) / RATE_HZ;
+        truth = lc_quat_from_heading_pitch_roll(rate * t, 0.0, 0.0);
+        double f[3], m[3];
+        readings(truth, f, m);
+        const double w[3] = {0.0, 0.0, rate + bias};
+        s.heading_rate_rad_s = 0.0;
+        CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, m, 1.0 / RATE_HZ, &q), LC_OK);
+        rejected += s.heading_disturbance;
+    }
+    CHECK(rejected > 0);
 }
 
 static void test_horizontal_disturbance_is_bridged(void)
@@ -516,6 +567,7 @@ int main(int argc, char **argv)
     test_magnetic_disturbance_is_rejected();
     test_bias_is_learned_in_motion();
     test_horizontal_disturbance_is_bridged();
+    test_unlearned_bias_keeps_a_clean_field();
     test_new_heading_is_accepted_after_heading_new_field_time();
     test_offline_beats_causal();
     test_batch_equals_streaming_and_restore();

@@ -262,6 +262,8 @@ static PyObject *lc_py_fusion_state_layout(PyObject *self, PyObject *args)
         {"tilt_regressor", "(6,)f8", offsetof(lc_fusion_state, tilt_regressor)},
         {"turn_regressor", "(3,)f8", offsetof(lc_fusion_state, turn_regressor)},
         {"heading_disturbance", int_format, offsetof(lc_fusion_state, heading_disturbance)},
+        {"bias_uncertainty", "(3,)f8", offsetof(lc_fusion_state, bias_uncertainty)},
+        {"heading_rate_rad_s", "f8", offsetof(lc_fusion_state, heading_rate_rad_s)},
     };
     return lc_py_layout(fields, sizeof fields / sizeof fields[0], sizeof(lc_fusion_state));
 }

@@ -92,6 +92,37 @@ def test_gyro_bias_is_learned_within_20_s_at_rest():
     assert diag["final"]["magnetic_dip_rad"] == pytest.approx(np.radians(65.0), abs=0.01)
 
 
+def test_an_uncalibrated_lpr530al_bias_is_learned_at_a_still_start():
+    # A still start with a zero-rate offset of 3-6 deg/s per axis (about 1-2
+    # sigma of the LPR530AL model's 3 deg/s spread; the old 2 deg/s
+    # bias_max could not hold it): rest is detected at rest_time_s even
+    # though the rate reads far from zero, and the unlearned bias takes the
+    # rest rate at once (Kalman gain of the 10 deg/s prior against the
+    # 2 deg/s rest threshold), so 0.2 s later it is within the noise of the
+    # rest low-pass (0.25 deg/s per sample through tau 0.5 s: 0.025 deg/s
+    # rms; 0.08 deg/s is 3 sigma).
+    truth = Rotation.from_euler("ZYX", [-40.0, 12.0, -8.0], degrees=True)
+    f, m = readings(truth)
+    n = int(5 * RATE)
+    bias = np.radians([4.0, -6.0, 3.0])
+    rng = np.random.default_rng(5)
+    gyro = bias + np.radians(0.035) * np.sqrt(RATE / 2) * rng.standard_normal((n, 3))
+    acc = f + 0.04 * rng.standard_normal((n, 3))
+    _, diag = orientation.fusion(gyro, acc, np.tile(m, (n, 1)), rate=RATE, diagnostics=True)
+    assert not diag["at_rest"][: int(1.4 * RATE)].any()
+    assert diag["at_rest"][int(1.6 * RATE):].all()
+    np.testing.assert_allclose(np.degrees(diag["bias_rad_s"][int(1.8 * RATE)]), np.degrees(bias), atol=0.08)
+    assert not diag["heading_disturbance"].any() and not diag["magnetic_disturbance"].any()
+    # With the old range the rest detector never fires (|rate| > bias_max)
+    # and the estimate (learned as in motion) is clipped at 2 deg/s: the
+    # 6 deg/s axis stays at least 4 deg/s off.
+    _, old = orientation.fusion(gyro, acc, np.tile(m, (n, 1)), rate=RATE, diagnostics=True,
+                                params={"bias_max_rad_s": np.radians(2.0)})
+    assert not old["at_rest"].any()
+    assert np.all(np.abs(old["bias_rad_s"]) <= np.radians(2.0) + 1e-12)
+    assert abs(old["bias_rad_s"][-1, 1] - bias[1]) >= np.radians(4.0) - 1e-12
+
+
 def test_magnetic_disturbance_is_flagged_and_rejected():
     truth = Rotation.from_euler("ZYX", [70.0, 0.0, 0.0], degrees=True)
     f, m = readings(truth)

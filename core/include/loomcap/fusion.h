@@ -23,15 +23,22 @@
  *   reference.
  * - A sample that passes the norm and dip test but whose heading target
  *   departs from the gyroscope-propagated heading by more than
- *   heading_tolerance_rad plus a drift allowance (growing by
- *   heading_drift_rad_s while the heading runs on the gyroscope alone,
- *   shrinking with tau_magnetometer_s once it is corrected again) is
- *   rejected too (heading disturbance: a world-fixed
+ *   heading_tolerance_rad plus tau_magnetometer_s times the low-pass rate
+ *   of the heading correction (the lag behind a drift it is following,
+ *   e.g. an unlearned bias) plus a drift allowance (growing by
+ *   heading_drift_rad_s and that rate while the heading runs on the
+ *   gyroscope alone, shrinking with tau_magnetometer_s once it is corrected
+ *   again) is rejected too (heading disturbance: a world-fixed
  *   field that turns the heading without changing norm or dip much). A
  *   rejected heading that stays self-consistent for heading_new_field_time_s
  *   becomes the heading (a new environment).
- * - At rest (gyroscope and accelerometer steady for rest_time_s) the
- *   gyroscope bias follows the low-pass-filtered rate (tau_bias_s). In
+ * - The bias has an uncertainty per axis, starting at bias_max_rad_s (the
+ *   part's offset range). At rest (gyroscope and accelerometer steady and
+ *   the low-pass rate within rest_gyroscope_rad_s plus that uncertainty of
+ *   the bias estimate, for rest_time_s) the gyroscope bias follows the
+ *   low-pass-filtered rate with a Kalman gain (uncertainty against
+ *   rest_gyroscope_rad_s), at least that of tau_bias_s: an unlearned bias
+ *   takes the rest rate at once. In
  *   motion it follows the corrections' rate: the inclination correction's
  *   horizontal part (tau_bias_motion_s) and, when the magnetometer is
  *   accepted, the heading correction's change (tau_bias_heading_s), rotated
@@ -73,7 +80,7 @@ typedef struct lc_fusion_params {
     double rest_filter_tau_s;       /**< Time constant of the rest detector's low-pass filters, s (0.5). */
     double rest_time_s;             /**< Time the rest criteria must hold before "at rest", s (1.5). */
     double tau_bias_s;              /**< Time constant of the bias estimate at rest, s (3.0). */
-    double bias_max_rad_s;          /**< Largest bias per axis; also the largest rate counted as rest, rad/s (0.035). */
+    double bias_max_rad_s;          /**< Largest bias per axis, the part's zero-rate offset range; the bias uncertainty starts there, rad/s (0.1745, 10 deg/s). */
     double magnetic_norm_tolerance; /**< Largest relative deviation of |m| from the reference norm, 1 (0.1). */
     double magnetic_dip_tolerance_rad; /**< Largest deviation of the dip from the reference dip, rad (0.175, 10 deg). */
     double tau_magnetic_reference_s;   /**< Time constant of the reference norm and dip learning, s (20.0). */
@@ -125,6 +132,8 @@ typedef struct lc_fusion_state {
     double tilt_regressor[6];          /**< Their second stage: the regressor of the bias from the inclination, 1. */
     double turn_regressor[3];          /**< Low-pass levelled z axis in sensor coordinates (heading's gain), 1. */
     int heading_disturbance;           /**< 1 when the last sample's heading was rejected. */
+    double bias_uncertainty[3];        /**< Uncertainty of each bias axis as a fraction of bias_max_rad_s, 1 (1 at init). */
+    double heading_rate_rad_s;         /**< Low-pass rate of the heading correction (the drift it follows), rad/s. */
 } lc_fusion_state;
 
 /** What the filter knows, for display and tests. */
