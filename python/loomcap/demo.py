@@ -4,7 +4,8 @@
 step prints what it found and writes its files under its own folder of
 ``DIR`` (``DIR/network/`` for the network capacity analysis of thesis
 chapter 4, ``DIR/simulate/`` for the virtual garment's recordings,
-``DIR/report/`` for the accuracy study of those recordings).
+``DIR/report/`` for the accuracy study of those recordings, thesis method
+versus fusion on them, the ablation and the calibrated study).
 """
 
 from __future__ import annotations
@@ -55,35 +56,57 @@ def network_step(out_dir: Path) -> None:
 def simulate_step(out_dir: Path) -> None:
     """The thesis's study on the virtual garment: five subjects, the eight
     tests of Table 5.1, 20 s each, every default error source on; per test
-    an HDF5 recording, the bridge stream and the optical C3D and TSV."""
+    an HDF5 recording, the bridge stream and the optical C3D and TSV. The
+    nodes send v3 packets (the v1 full packet's fields plus the raw
+    magnetometer), so that the report step runs both the thesis method and
+    the fusion filter on the same recordings."""
     from loomcap import simulate
 
     parser = argparse.ArgumentParser()
     simulate.add_arguments(parser)
-    simulate.run(parser.parse_args(["--protocol", "thesis", "--out", str(out_dir)]))
+    simulate.run(parser.parse_args(["--protocol", "thesis", "--packet-version", "3", "--out", str(out_dir)]))
 
 
-def report_step(out_dir: Path, *, ablation: bool = True) -> None:
+def report_step(out_dir: Path, *, ablation: bool = True, compare_methods: bool | None = None,
+                calibration: bool | None = None) -> None:
     """The accuracy study of thesis chapter 5 on the recordings the simulate
     step wrote (``out_dir/../simulate``: their bridge streams, ruler captures
     and C3D files, so the report describes the files beside it) and its
     report: index.html, the tables of Appendix A beside the thesis's, the
     figures, CSV and Markdown; with ``ablation`` also each error source
     switched off in turn (:mod:`loomcap.ablation`, the study as its
-    baseline). Prints the summary table."""
+    baseline); with ``compare_methods`` the same recordings analysed with
+    the fusion filter too (default: when their manifest says v3 packets);
+    with ``calibration`` the calibrated study
+    (:func:`loomcap.calibration.calibrated_study`, same subjects, tests, seed
+    and duration; default: with the ablation). Prints the summary tables."""
+    import json
+
     from loomcap import report
 
+    recordings = out_dir.parent / "simulate"
+    if compare_methods is None:
+        try:
+            manifest = json.loads((recordings / "manifest.json").read_text(encoding="utf-8"))
+            compare_methods = manifest.get("params", {}).get("packet_version") == 3
+        except (OSError, ValueError, AttributeError):
+            compare_methods = False
+    calibration = ablation if calibration is None else calibration
     parser = argparse.ArgumentParser()
     report.add_arguments(parser)
-    options = ["--recordings", str(out_dir.parent / "simulate"), "--out", str(out_dir)]
-    report.run(parser.parse_args(options + (["--ablation"] if ablation else [])))
+    options = ["--recordings", str(recordings), "--out", str(out_dir)]
+    options += ["--ablation"] if ablation else []
+    options += ["--compare-methods"] if compare_methods else []
+    options += ["--calibration"] if calibration else []
+    report.run(parser.parse_args(options))
 
 
 #: The demo's steps, run in this order.
 STEPS: list[Step] = [
     Step("network", "Network capacity (thesis chapter 4)", network_step),
     Step("simulate", "The virtual garment: five subjects, the eight tests of Table 5.1", simulate_step),
-    Step("report", "The accuracy study (thesis chapter 5) of those recordings, the ablation and the report",
+    Step("report", "The accuracy study (thesis chapter 5) of those recordings: thesis method versus fusion, "
+                   "the ablation, uncalibrated versus calibrated, and the report",
          report_step),
 ]
 

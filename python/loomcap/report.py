@@ -23,7 +23,16 @@ captures and the C3D files); ``--ablation`` adds
 - the figures of :data:`FIGURES` (those the study's tests allow; the
   over-time figures need per-frame series, ``run_study(keep_series=True)``);
 - with an ablation: ``ablation.csv``, ``ablation.md`` and
-  ``fig_ablation_shares.png``.
+  ``fig_ablation_shares.png``;
+- with ``methods`` (``--compare-methods``: the study with each orientation
+  method on the same garment data, v3 packets): the section "Thesis method
+  versus fusion", ``methods.csv`` and :data:`METHODS_FIGURE`;
+- with ``calibration`` (``--calibration``:
+  :func:`loomcap.calibration.calibrated_study`): the section "Uncalibrated
+  versus calibrated", ``calibration.csv``, ``calibration_truth.csv`` and
+  :data:`CALIBRATION_FIGURE`.
+
+``--method thesis|fusion`` chooses the study's own orientation method.
 
 Every file goes through :func:`loomcap.files.atomic_open` /
 :func:`~loomcap.files.atomic_path`. Units: marker distances mm, angles deg.
@@ -40,7 +49,7 @@ import math
 import os
 import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -54,7 +63,9 @@ from loomcap.optical import MarkerData
 
 __all__ = ["KINDS", "FIGURES", "REFERENCE_TEST", "SEGMENT_TEST", "MARKER_TEST", "BEND_TESTS", "ABLATION_FIGURE",
            "summary_rows", "format_summary", "thesis_table_number", "figure_choices", "trim_series",
-           "other_reference", "analyse_recordings", "run_ablation", "write_report", "add_arguments", "run"]
+           "other_reference", "analyse_recordings", "run_ablation", "comparison_rows", "format_comparison",
+           "METHODS_FIGURE",
+           "CALIBRATION_FIGURE", "write_report", "add_arguments", "run"]
 
 #: (kind, unit, columns, first thesis table number, what is tabulated).
 KINDS: tuple[tuple[str, str, tuple[str, ...], int, str], ...] = (
@@ -476,12 +487,13 @@ def _manifest_runs(root: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
 
 def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int] | None = None,
                        analysis: accuracy.AnalysisParams | None = None,
-                       progress: bool | Any = None, keep_series: bool = True) -> accuracy.StudyResult:
+                       progress: bool | Any = None, keep_series: bool = True,
+                       method: str = "thesis") -> accuracy.StudyResult:
     """The accuracy study of the recordings ``loomcap simulate --protocol thesis`` wrote.
 
     ``directory/manifest.json`` lists the runs; per run the node
     orientations come from its bridge stream (``testN.bin``, else the
-    HDF5's copy) through the thesis method at the recording's sync rate
+    HDF5's copy) through ``method`` at the recording's sync rate
     (:func:`loomcap.accuracy.node_orientations_from_bridge`), the mapping
     from the HDF5 recording's ruler capture
     (:func:`loomcap.compare.recording_mapping`), the optical markers from its
@@ -502,18 +514,26 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
         ``progress(done, total, label)`` after each test.
     keep_series : bool
         Keep each test's per-frame data (about 1.2 MB per 20 s test).
+    method : str
+        Orientation method, one of :data:`loomcap.accuracy.ORIENTATION_METHODS`:
+        ``"thesis"`` (default) or ``"fusion"``, which needs recordings with v3
+        packets (``loomcap simulate --packet-version 3``); its heading is turned
+        by the declination the manifest's garment programmed into its compasses.
 
     Returns
     -------
     loomcap.accuracy.StudyResult
         Subjects and tests in the manifest's order; ``settings`` holds the
-        manifest's seed, the duration, the garment parameters and
+        manifest's seed, the duration, the method, the garment parameters and
         ``"source": "recordings"``.
 
     Raises
     ------
+    ConfigError
+        An unknown method.
     InputError
-        No manifest, not the thesis protocol, a subject lacking a test.
+        No manifest, not the thesis protocol, a subject lacking a test;
+        ``method="fusion"`` on recordings without v3 packets.
     DecodeError
         A recording or optical file is not what it should be (names the file).
     """
@@ -524,6 +544,20 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
     params = accuracy.AnalysisParams() if analysis is None else analysis
     if not isinstance(params, accuracy.AnalysisParams):
         raise InputError(f"analysis: expected AnalysisParams, got {type(params).__name__}")
+    if method not in accuracy.ORIENTATION_METHODS:
+        raise ConfigError(f"method: expected one of {', '.join(accuracy.ORIENTATION_METHODS)}, got {method!r}")
+    garment = manifest.get("params") if isinstance(manifest.get("params"), dict) else {}
+    version = garment.get("packet_version", 1)
+    if method == "fusion" and version != 3:
+        raise InputError(f"{root / 'manifest.json'}: packet version {version!r}: the fusion method needs v3 packets "
+                         "(the raw magnetometer): loomcap simulate --packet-version 3")
+    options: dict[str, Any] = {}
+    if method != "thesis":
+        from loomcap.garment import GarmentParams
+
+        declination = garment.get("declination", GarmentParams().declination)
+        options = {"method": method,
+                   "declination_rad": accuracy._programmed_declination(argparse.Namespace(declination=declination))}
     wanted = None if tests is None else {int(t) for t in tests}
     subjects: list[str] = []
     test_numbers: list[int] = []
@@ -549,7 +583,7 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
     if progress is True:
         from tqdm import tqdm
 
-        bar = tqdm(total=total, unit="test", desc="analyse recordings", file=sys.stderr)
+        bar = tqdm(total=total, unit="test", desc=f"analyse recordings ({method})", file=sys.stderr)
     rows = []
     durations = set()
     done = 0
@@ -563,7 +597,7 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
                 names = dict(zip(recording.node_ids, recording.node_names))
                 bridge = (root / files["bridge"]).read_bytes() if "bridge" in files else recording.bridge
                 orientations = accuracy.node_orientations_from_bridge(bridge, sync_rate_hz=recording.sync_rate_hz,
-                                                                      names=names)
+                                                                      names=names, **options)
                 mapping = compare.recording_mapping(recording)
                 if "c3d" in files:
                     optical: Any = compare.read_optical(root / files["c3d"])
@@ -588,7 +622,7 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
             bar.close()
     duration = durations.pop() if len(durations) == 1 else None
     # loomcap simulate writes the garment packetiser's bytes: run_study's byte_path "python"
-    settings = {"seed": manifest.get("seed"), "duration_s": duration, "byte_path": "python", "method": "thesis",
+    settings = {"seed": manifest.get("seed"), "duration_s": duration, "byte_path": "python", "method": method,
                 "analysis": params.to_dict(), "garment": manifest.get("params", {}), "source": "recordings",
                 "recordings": str(root)}
     return accuracy.StudyResult.from_results(subjects, test_numbers, rows, settings)
@@ -988,6 +1022,155 @@ def _ablation_html(rows: Sequence[dict[str, Any]]) -> str:
             + "".join(body) + "</table>")
 
 
+# --------------------------------------------------------------------------
+# the same data analysed two (or more) ways: methods, calibration
+
+
+def comparison_rows(studies: Mapping[str, accuracy.StudyResult]) -> list[dict[str, Any]]:
+    """Per column of every kind the mean of the test means of each study
+    (flagged tests left out), and per kind the mean over its columns.
+
+    Parameters
+    ----------
+    studies : mapping of str to loomcap.accuracy.StudyResult
+        Name → study; at least two, every one of the same subjects and tests
+        (the same data analysed differently).
+
+    Returns
+    -------
+    list of dict
+        Keys ``kind``, ``column`` (``"mean of the columns"`` for the last row of
+        a kind), ``unit`` (mm or deg) and ``values`` (name → float or None).
+
+    Raises
+    ------
+    InputError
+        Fewer than two studies, not StudyResults, or different subjects or tests.
+    """
+    studies = _check_studies(studies, "studies")
+    aggregates = {name: study.aggregates() for name, study in studies.items()}
+    rows: list[dict[str, Any]] = []
+    for kind, unit, columns, _, _ in KINDS:
+        for c, column in enumerate(columns):
+            rows.append({"kind": kind, "column": column, "unit": unit,
+                         "values": {name: agg[kind]["mean"][c] for name, agg in aggregates.items()}})
+        overall = {}
+        for name, agg in aggregates.items():
+            values = np.array([np.nan if v is None else v for v in agg[kind]["mean"]], dtype=float)
+            overall[name] = float(np.nanmean(values)) if np.isfinite(values).any() else None
+        rows.append({"kind": kind, "column": "mean of the columns", "unit": unit, "values": overall})
+    return rows
+
+
+def _check_studies(studies: Any, what: str) -> dict[str, accuracy.StudyResult]:
+    if not isinstance(studies, Mapping) or len(studies) < 2:
+        raise InputError(f"{what}: expected a mapping of at least two names to StudyResults")
+    out = {}
+    for name, study in studies.items():
+        if not isinstance(study, accuracy.StudyResult):
+            raise InputError(f"{what}[{name!r}]: expected a loomcap.accuracy.StudyResult, got {type(study).__name__}")
+        out[str(name)] = study
+    first = next(iter(out.values()))
+    for name, study in out.items():
+        if tuple(study.subjects) != tuple(first.subjects) or tuple(study.tests) != tuple(first.tests):
+            raise InputError(f"{what}[{name!r}]: subjects {list(study.subjects)} / tests {list(study.tests)} differ "
+                             f"from {list(first.subjects)} / {list(first.tests)}: not the same data")
+    return out
+
+
+def _comparison_csv(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> str:
+    return _csv_text(["kind", "column", "unit"] + list(names),
+                     [[r["kind"], r["column"], r["unit"]] + [None if r["values"][n] is None else float(r["values"][n])
+                                                             for n in names] for r in rows])
+
+
+def _comparison_markdown(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> list[str]:
+    lines = ["| kind | column | " + " | ".join(names) + " |", "|---" * (len(names) + 2) + "|"]
+    lines += [f"| {r['kind']} ({r['unit']}) | {r['column']} | " + " | ".join(_fmt(r["values"][n]) for n in names)
+              + " |" for r in rows]
+    return lines
+
+
+def _comparison_html(caption: str, rows: Sequence[dict[str, Any]], names: Sequence[str],
+                     labels: Mapping[str, str]) -> str:
+    head = "".join(f"<th>{html.escape(labels.get(n, n))}</th>" for n in names)
+    body = []
+    for r in rows:
+        style = " style=\"font-weight:bold\"" if r["column"] == "mean of the columns" else ""
+        cells = "".join(f"<td>{_fmt(r['values'][n])}</td>" for n in names)
+        body.append(f"<tr{style}><td style=\"text-align:left\">{r['kind']} ({r['unit']})</td>"
+                    f"<td style=\"text-align:left\">{html.escape(r['column'])}</td>{cells}</tr>")
+    return (f"<table><caption>{html.escape(caption)}</caption><tr><th>kind</th><th>column</th>{head}</tr>"
+            + "".join(body) + "</table>")
+
+
+def _comparison_figure(path: Path, rows: Sequence[dict[str, Any]], names: Sequence[str],
+                       labels: Mapping[str, str]) -> None:
+    """One panel per kind: per column a bar per study."""
+    colours = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown")
+
+    def draw(figure) -> None:
+        for k, (kind, unit, columns, _, _) in enumerate(KINDS):
+            axes = figure.add_subplot(len(KINDS), 1, k + 1)
+            kind_rows = [r for r in rows if r["kind"] == kind and r["column"] != "mean of the columns"]
+            x = np.arange(len(kind_rows))
+            width = 0.8 / len(names)
+            for n, name in enumerate(names):
+                height = np.array([np.nan if r["values"][name] is None else r["values"][name] for r in kind_rows],
+                                  dtype=float)
+                axes.bar(x + (n - (len(names) - 1) / 2) * width, np.nan_to_num(height), width,
+                         label=labels.get(name, name), color=colours[n % len(colours)])
+            axes.set_xticks(x)
+            axes.set_xticklabels(_labels([r["column"] for r in kind_rows]), fontsize="x-small")
+            axes.set_ylabel(f"{kind} ({unit})")
+            axes.grid(axis="y", alpha=0.3)
+            if k == 0:
+                axes.legend(fontsize="small", ncol=len(names))
+
+    _figure(path, draw, size=(11.0, 8.5))
+
+
+#: File name of the thesis method versus fusion figure.
+METHODS_FIGURE = "fig_methods.png"
+#: File name of the uncalibrated versus calibrated figure.
+CALIBRATION_FIGURE = "fig_calibration.png"
+
+_METHOD_LABELS = {"thesis": "thesis method (compass angles + gyroscope)",
+                  "fusion": "fusion filter (gyroscope, accelerometer, raw magnetometer)"}
+_CALIBRATION_LABELS = {"thesis": "uncalibrated (thesis method)", "static": "static pose",
+                       "functional": "functional (default)", "heading_joints": "heading along the joints",
+                       "heading_static": "heading from the static pose"}
+
+
+def _methods_text(studies: Mapping[str, accuracy.StudyResult]) -> str:
+    seeds = sorted({str(s.settings.get("seed")) for s in studies.values()})
+    sources = sorted({str(s.settings.get("source", "run_study")) for s in studies.values()})
+    return ("The same subjects, tests and garment data (seed " + ", ".join(seeds) + "; "
+            + ("the recordings in " + ", ".join(sorted({str(s.settings.get('recordings')) for s in studies.values()}))
+               if sources == ["recordings"] else "the virtual garment run once per study with the same seeds")
+            + ") with each orientation method per node. The garment sends v3 packets: the v1 full packet's fields "
+              "(which the thesis method reads) plus the raw magnetometer (which the fusion filter reads). Per "
+              "column the mean of the test means, flagged tests left out; each kind's last row is the mean over "
+              "its columns. Marker distances mm, angles deg.")
+
+
+_CALIBRATION_TEXT = ("The same subjects, tests and seeds recorded once (loomcap.calibration.calibrated_study): "
+                     "per subject a calibration take, then each test analysed with the uncalibrated thesis method "
+                     "(nominal sensor mounting) and with each sensor-to-segment calibration of that take. Per column "
+                     "the mean of the test means, flagged tests left out; each kind's last row is the mean over its "
+                     "columns. Marker distances mm, angles deg. The last table is each node's mean angle to the "
+                     "simulator's true segment orientation (deg), measured for the report only.")
+
+
+def _check_calibration(calibration: Any) -> dict[str, accuracy.StudyResult]:
+    studies = getattr(calibration, "studies", None)
+    if not isinstance(studies, Mapping) or "thesis" not in studies or not callable(getattr(calibration, "summary",
+                                                                                           None)):
+        raise InputError(f"calibration: expected a loomcap.calibration.CalibratedStudy, got "
+                         f"{type(calibration).__name__}")
+    return _check_studies(studies, "calibration.studies")
+
+
 _STYLE = """body{font-family:sans-serif;max-width:1200px;margin:1em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:0.5em 0;font-size:0.85em}
 td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}caption{font-weight:bold;text-align:left}
@@ -1001,7 +1184,8 @@ _ABLATION_TEXT = ("The same subjects, tests and seeds with one error source of t
 
 
 def write_report(study: accuracy.StudyResult, out_dir: str | os.PathLike[str], *, ablation: Any = None,
-                 revised: accuracy.StudyResult | None = None) -> Path:
+                 revised: accuracy.StudyResult | None = None,
+                 methods: Mapping[str, accuracy.StudyResult] | None = None, calibration: Any = None) -> Path:
     """Write the study's report into ``out_dir`` (created) and return the path of ``index.html``.
 
     Parameters
@@ -1020,6 +1204,15 @@ def write_report(study: accuracy.StudyResult, out_dir: str | os.PathLike[str], *
     revised : loomcap.accuracy.StudyResult, optional
         Test 8 (at least) of the same subjects analysed with another
         reference mode (:func:`other_reference`), for Figure 5.10.
+    methods : mapping of str to loomcap.accuracy.StudyResult, optional
+        Orientation method name (``"thesis"``, ``"fusion"``) → the study of the
+        same subjects, tests and garment data with that method: the section
+        "Thesis method versus fusion" (:func:`comparison_rows` as a table,
+        ``methods.csv`` and :data:`METHODS_FIGURE`).
+    calibration : loomcap.calibration.CalibratedStudy, optional
+        The section "Uncalibrated versus calibrated": every variant's
+        :func:`comparison_rows`, each node's error against the simulator's
+        truth, ``calibration.csv`` and :data:`CALIBRATION_FIGURE`.
 
     Returns
     -------
@@ -1031,6 +1224,8 @@ def write_report(study: accuracy.StudyResult, out_dir: str | os.PathLike[str], *
     if revised is not None and not isinstance(revised, accuracy.StudyResult):
         raise InputError(f"revised: expected a loomcap.accuracy.StudyResult, got {type(revised).__name__}")
     ablation_rows = None if ablation is None else _check_ablation(ablation)
+    method_studies = None if methods is None else _check_studies(methods, "methods")
+    calibration_studies = None if calibration is None else _check_calibration(calibration)
     out = Path(os.fspath(out_dir))
     (out / "tables").mkdir(parents=True, exist_ok=True)
     tests = list(study.tests)
@@ -1051,6 +1246,54 @@ def write_report(study: accuracy.StudyResult, out_dir: str | os.PathLike[str], *
         _ablation_figure(out / ABLATION_FIGURE, ablation_rows)
         _write_text(out / "ablation.csv", ablation.to_csv())
         _write_text(out / "ablation.md", ablation.to_markdown())
+    comparison_md: list[str] = []
+    comparison_html = ""
+    if method_studies is not None:
+        names = list(method_studies)
+        method_rows = comparison_rows(method_studies)
+        _write_text(out / "methods.csv", _comparison_csv(method_rows, names))
+        _comparison_figure(out / METHODS_FIGURE, method_rows, names, _METHOD_LABELS)
+        text = _methods_text(method_studies)
+        comparison_md += ["", "## Thesis method versus fusion", "", text, ""] + _comparison_markdown(method_rows, names)
+        comparison_md += ["", f"Figure `{METHODS_FIGURE}`: per column each method's mean. CSV: `methods.csv`."]
+        comparison_html += (f"<h2>Thesis method versus fusion</h2><p>{html.escape(text)}</p>"
+                            + _comparison_html("Mean of the test means per orientation method", method_rows, names,
+                                               _METHOD_LABELS)
+                            + f"<figure><img src=\"{METHODS_FIGURE}\" alt=\"{METHODS_FIGURE}\"><figcaption>Per column "
+                              "the mean of the test means of each orientation method on the same data: marker "
+                              "distance (mm), segment and joint angle error (deg).</figcaption></figure>"
+                              "<p>CSV: <a href=\"methods.csv\">methods.csv</a>.</p>")
+    if calibration_studies is not None:
+        names = list(calibration_studies)
+        calibration_rows = comparison_rows(calibration_studies)
+        summary = calibration.summary()
+        node_names = list(getattr(calibration, "node_names", ()))
+        truth_rows = [[node] + [summary[n]["truth_mean_deg"].get(node) for n in names] for node in node_names]
+        _write_text(out / "calibration.csv", _comparison_csv(calibration_rows, names))
+        _write_text(out / "calibration_truth.csv", _csv_text(["node"] + names, [
+            [r[0]] + [None if v is None else float(v) for v in r[1:]] for r in truth_rows]))
+        _comparison_figure(out / CALIBRATION_FIGURE, calibration_rows, names, _CALIBRATION_LABELS)
+        comparison_md += ["", "## Uncalibrated versus calibrated", "", _CALIBRATION_TEXT, ""]
+        comparison_md += _comparison_markdown(calibration_rows, names)
+        comparison_md += ["", "| node (deg against the truth) | " + " | ".join(names) + " |",
+                          "|---" * (len(names) + 1) + "|"]
+        comparison_md += [f"| {r[0]} | " + " | ".join(_fmt(v) for v in r[1:]) + " |" for r in truth_rows]
+        comparison_md += ["", f"Figure `{CALIBRATION_FIGURE}`: per column each variant's mean. CSV: `calibration.csv`, "
+                              "`calibration_truth.csv`."]
+        truth_html = "".join(f"<tr><td style=\"text-align:left\">{html.escape(r[0])}</td>"
+                             + "".join(f"<td>{_fmt(v)}</td>" for v in r[1:]) + "</tr>" for r in truth_rows)
+        comparison_html += (f"<h2>Uncalibrated versus calibrated</h2><p>{html.escape(_CALIBRATION_TEXT)}</p>"
+                            + _comparison_html("Mean of the test means per calibration variant", calibration_rows,
+                                               names, _CALIBRATION_LABELS)
+                            + "<table><caption>Mean angle between each node's segment orientation and the "
+                              "simulator's truth (deg)</caption><tr><th>node</th>"
+                            + "".join(f"<th>{html.escape(_CALIBRATION_LABELS.get(n, n))}</th>" for n in names)
+                            + f"</tr>{truth_html}</table>"
+                            + f"<figure><img src=\"{CALIBRATION_FIGURE}\" alt=\"{CALIBRATION_FIGURE}\"><figcaption>"
+                              "Per column the mean of the test means, uncalibrated (the thesis method with the "
+                              "nominal mounting) and with each calibration: marker distance (mm), segment and joint "
+                              "angle error (deg).</figcaption></figure><p>CSV: <a href=\"calibration.csv\">"
+                              "calibration.csv</a>, <a href=\"calibration_truth.csv\">calibration_truth.csv</a>.</p>")
 
     # per-subject tables
     md: list[str] = ["# Accuracy study report", "", "## Summary (Figures 5.7/5.8: mean [largest test mean])", "",
@@ -1107,6 +1350,7 @@ def write_report(study: accuracy.StudyResult, out_dir: str | os.PathLike[str], *
     if ablation_rows is not None:
         md += ["", "## Ablation", "", _ABLATION_TEXT, "", ablation.to_markdown().rstrip("\n"), "",
                f"Figure `{ABLATION_FIGURE}`: each source's share. CSV: `ablation.csv`."]
+    md += comparison_md
     _write_text(out / "report.md", "\n".join(md) + "\n")
 
     settings = {k: v for k, v in study.settings.items() if k != "garment"}
@@ -1162,6 +1406,7 @@ its frames are usable. Flagged: {len(flagged)} of {len(test_rows)} tests; detect
 <table><tr>{''.join(f'<th>{html.escape(h)}</th>' for h in _TESTS_HEADER)}</tr>{tests_html}</table>
 <ul>{faults_html}</ul>
 {ablation_html}
+{comparison_html}
 <h2>Tables A.1&ndash;A.15 per subject</h2>
 <p>Rows tests, columns markers / segments / joints, mean &plusmn; STD over the frames used; each beside the
 thesis's own table for that subject.</p>
@@ -1192,6 +1437,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="reference frame: first (thesis), last, auto")
     parser.add_argument("--ablation", action="store_true",
                         help="also run the ablation (each error source off in turn) with the study as its baseline")
+    parser.add_argument("--method", default="thesis", choices=accuracy.ORIENTATION_METHODS,
+                        help="the study's orientation method: thesis (compass angles + gyroscope, default) or fusion "
+                             "(the fusion filter on v3 packets' raw magnetometer; the garment then sends v3)")
+    parser.add_argument("--compare-methods", action="store_true",
+                        help="also run the study with the other method on the same garment data (v3 packets, same "
+                             "seeds) and add the section thesis method versus fusion")
+    parser.add_argument("--calibration", action="store_true",
+                        help="also run loomcap.calibration.calibrated_study (same subjects, tests, seed, duration) "
+                             "and add the section uncalibrated versus calibrated")
     parser.add_argument("--json", action="store_true", help="print the study (StudyResult.to_dict), the thesis's "
                                                             "aggregates and the ablation as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -1302,38 +1556,113 @@ def run(args: argparse.Namespace) -> int:
     progress = not args.no_progress
     analysis = accuracy.AnalysisParams(reference=args.reference)
     revised_analysis = replace(analysis, reference=other_reference(analysis.reference))
+    method = getattr(args, "method", "thesis")
+    compare_methods = bool(getattr(args, "compare_methods", False))
+    others = [m for m in accuracy.ORIENTATION_METHODS if m != method] if compare_methods else []
+    methods: dict[str, accuracy.StudyResult] | None = None
+    if args.ablation and method != "thesis":
+        raise ConfigError(f"--ablation: the ablation runs the thesis method; not with --method {method}")
+    if getattr(args, "calibration", False) and method != "thesis":
+        raise ConfigError(f"--calibration: the calibrated study compares with the uncalibrated thesis method; not "
+                          f"with --method {method}")
     if args.recordings is not None:
         given = [name for name, value in (("--subjects", args.subjects), ("--tests", args.tests),
                                            ("--seed", args.seed), ("--duration", args.duration)) if value is not None]
         if given:
             raise ConfigError(f"{', '.join(given)}: not with --recordings (the recordings' manifest fixes the "
                               "subjects, tests, seed and duration)")
-        study = analyse_recordings(args.recordings, analysis=analysis, progress=progress)
+        study = analyse_recordings(args.recordings, analysis=analysis, progress=progress, method=method)
         revised = (analyse_recordings(args.recordings, tests=[REFERENCE_TEST], analysis=revised_analysis,
-                                      progress=False, keep_series=False)
+                                      progress=False, keep_series=False, method=method)
                    if REFERENCE_TEST in study.tests else None)
+        if compare_methods:
+            methods = {method: study}
+            for other in others:
+                methods[other] = analyse_recordings(args.recordings, analysis=analysis, progress=progress,
+                                                    keep_series=False, method=other)
     else:
         subjects = 5 if args.subjects is None else args.subjects
         tests = accuracy._parse_tests("1-8" if args.tests is None else args.tests)
         seed = 2011 if args.seed is None else args.seed
         duration = 20.0 if args.duration is None else args.duration
+        options: dict[str, Any] = {"method": method}
+        if method != "thesis" or compare_methods:
+            from loomcap.garment import GarmentParams
+
+            # v3 packets: the v1 full packet's fields plus the raw magnetometer, the same data otherwise
+            options["params"] = GarmentParams(packet_version=3)
         study = accuracy.run_study(subjects, tests, seed=seed, duration_s=duration, analysis=analysis,
-                                   progress=progress, keep_series=True)
+                                   progress=progress, keep_series=True, **options)
         revised = (accuracy.run_study(subjects, [REFERENCE_TEST], seed=seed, duration_s=duration,
-                                      analysis=revised_analysis, progress=progress)
+                                      analysis=revised_analysis, progress=progress, **options)
                    if REFERENCE_TEST in study.tests else None)
+        if compare_methods:
+            methods = {method: study}
+            for other in others:
+                methods[other] = accuracy.run_study(subjects, tests, seed=seed, duration_s=duration,
+                                                    analysis=analysis, progress=progress,
+                                                    **{**options, "method": other})
     study = trim_series(study)
+    if methods is not None:
+        methods[method] = study
+    calibration = _calibration_study(study, analysis, progress) if getattr(args, "calibration", False) else None
     ablation = run_ablation(study, progress=progress) if args.ablation else None
-    index = write_report(study, args.out, ablation=ablation, revised=revised)
+    index = write_report(study, args.out, ablation=ablation, revised=revised, methods=methods,
+                         calibration=calibration)
     if args.json:
-        print(json.dumps({"study": study.to_dict(),
-                          "thesis": accuracy.thesis_aggregates(exclude=_THESIS_EXCLUDED),
-                          "ablation": None if ablation is None else ablation.to_dict(),
-                          "report": str(index)}, indent=1, default=str))
+        printed: dict[str, Any] = {"study": study.to_dict(),
+                                   "thesis": accuracy.thesis_aggregates(exclude=_THESIS_EXCLUDED),
+                                   "ablation": None if ablation is None else ablation.to_dict(),
+                                   "report": str(index)}
+        if methods is not None:
+            printed["methods"] = {name: result.aggregates() for name, result in methods.items()}
+        if calibration is not None:
+            printed["calibration"] = calibration.summary()
+        print(json.dumps(printed, indent=1, default=str))
         return 0
     print(format_summary(study))
     if ablation is not None:
         print()
         print(ablation.to_markdown().rstrip("\n"))
+    for title, studies in (("thesis method versus fusion", methods),
+                           ("uncalibrated versus calibrated", None if calibration is None else calibration.studies)):
+        if studies is not None:
+            print()
+            print(format_comparison(studies, title))
     print(f"wrote {index}")
     return 0
+
+
+def format_comparison(studies: Mapping[str, accuracy.StudyResult], title: str = "") -> str:
+    """:func:`comparison_rows` as terminal text: per column each study's mean of the test means (mm, deg)."""
+    rows = comparison_rows(studies)
+    names = list(studies)
+    lines = ([f"-- {title}: mean of the test means"] if title else []) + [
+        f"{'column':38s}" + " ".join(f"{n[:14]:>14s}" for n in names)]
+    for r in rows:
+        lines.append(f"  {r['kind'][:1]} {r['column'] + ' (' + r['unit'] + ')':34s} "
+                     + " ".join(f"{_fmt(r['values'][n]):>14s}" for n in names))
+    return "\n".join(lines)
+
+
+def _calibration_study(study: accuracy.StudyResult, analysis: accuracy.AnalysisParams, progress: bool) -> Any:
+    """:func:`loomcap.calibration.calibrated_study` of the study's subjects,
+    tests, seed, duration and garment parameters (v3 packets recorded as v1:
+    the calibration and the uncalibrated thesis method read the v1 full
+    packet's fields, which v3 carries unchanged)."""
+    from loomcap import calibration
+    from loomcap.garment import GarmentParams
+
+    settings = study.settings
+    if settings.get("duration_s") is None or settings.get("seed") is None:
+        raise ConfigError("--calibration: the study's seed and duration (one for every test) are needed to record "
+                          "the calibrated study alike")
+    try:
+        params = GarmentParams.from_dict(dict(settings.get("garment") or {}))
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"--calibration: the study's garment parameters: {error}") from None
+    if params.packet_version == 3:
+        params = replace(params, packet_version=1)
+    return calibration.calibrated_study(list(study.subjects), list(study.tests), seed=int(settings["seed"]),
+                                        params=params, analysis=analysis, duration_s=float(settings["duration_s"]),
+                                        progress=progress)

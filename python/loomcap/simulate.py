@@ -118,14 +118,29 @@ def _parse_subjects(text: str | None):
     return chosen
 
 
+def _packet_version(args: argparse.Namespace) -> int:
+    """The on-body packet version of ``--packet-version`` (1, 2, 3) or the older
+    ``--packets v1|v2``; both given and disagreeing is a ConfigError."""
+    legacy = getattr(args, "packets", None)
+    chosen = getattr(args, "packet_version", None)
+    from_legacy = None if legacy is None else (2 if legacy == "v2" else 1)
+    if chosen is None:
+        return 1 if from_legacy is None else from_legacy
+    if from_legacy is not None and from_legacy != int(chosen):
+        raise ConfigError(f"--packets {legacy} and --packet-version {chosen} disagree: give one of them")
+    return int(chosen)
+
+
 def params_from_args(args: argparse.Namespace):
     """The :class:`loomcap.garment.GarmentParams` the options ask for."""
     from loomcap.cloth import LooseFitParams
     from loomcap.garment import GarmentParams
 
     params = GarmentParams.ideal() if args.ideal else GarmentParams()
-    changes: dict[str, Any] = {"environment": args.environment, "packet_version": 2 if args.packets == "v2" else 1,
+    changes: dict[str, Any] = {"environment": args.environment, "packet_version": _packet_version(args),
                                "optical_enabled": not args.no_optical}
+    if getattr(args, "no_compass_acceleration", False):
+        changes["compass_acceleration"] = False
     acc, gyro, compass, optical = params.accelerometer, params.gyroscope, params.compass, params.optical
     if args.no_hard_iron:
         changes.update(board_hard_iron_sigma_ut=0.0, calibration_residual_ut=0.0)
@@ -179,8 +194,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", default="out/simulate", help="output directory (default out/simulate)")
     parser.add_argument("--layout", default=DEFAULT_LAYOUT,
                         help=f"garment layout: a built-in name or a TOML file (default {DEFAULT_LAYOUT})")
-    parser.add_argument("--packets", choices=("v1", "v2"), default="v1",
-                        help="on-body packets: v1 full/half (default) or v2 with the node's quaternion")
+    parser.add_argument("--packets", choices=("v1", "v2"), default=None,
+                        help="on-body packets: v1 full/half (default) or v2 with the node's quaternion "
+                             "(as --packet-version 1 or 2)")
+    parser.add_argument("--packet-version", type=int, choices=(1, 2, 3), default=None,
+                        help="on-body packets: 1 v1 full/half (default), 2 v2 with the node's quaternion, "
+                             "3 v3 (v1 full plus the raw magnetometer, for the fusion filter)")
     parser.add_argument("--environment", choices=PRESETS, default="lab", help="magnetic site (default lab)")
     parser.add_argument("--height", type=float, default=None, metavar="M",
                         help="wearer's height, m, for --bvh and --activity (default 1.78)")
@@ -189,12 +208,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "--activity, the take's own for --bvh)")
     parser.add_argument("--speed", type=float, default=None, metavar="FACTOR",
                         help="with --bvh: play the take at FACTOR times its speed (default 1; 0.5 is half speed; "
-                             "the frames are kept, so the motion rate is the take's times FACTOR)")
+                             "without --motion-rate the frames are kept, so the motion rate is the take's times "
+                             "FACTOR; --motion-rate resamples the played motion by C2 splines)")
     parser.add_argument("--chunk", type=float, default=10.0, metavar="S",
                         help="chunk length of --activity, s (default 10)")
     parser.add_argument("--ideal", action="store_true", help="turn every error source off")
     for option, what in SWITCHES.items():
         parser.add_argument(option, action="store_true", help=f"turn off {what}")
+    parser.add_argument("--no-compass-acceleration", action="store_true",
+                        help="feed each compass gravity alone: turn off the body's acceleration tilting its "
+                             "levelling")
     parser.add_argument("--no-optical", action="store_true", help="no optical capture (no .c3d/.tsv)")
     parser.add_argument("--no-human-variability", action="store_true",
                         help="subjects hold the ideal postures (no sway, tremor, angle errors)")
@@ -318,17 +341,17 @@ def _run_bvh(args: argparse.Namespace, params, out: Path) -> list[dict[str, Any]
 
     take = read_bvh(args.bvh)
     skeleton = _wearer(args)
-    motion = motion_from_bvh(take, skeleton, rate=args.motion_rate)
+    speed = getattr(args, "speed", None)
+    if speed is not None and (not math.isfinite(speed) or speed <= 0.0):
+        raise ConfigError(f"--speed: must be a positive factor, got {args.speed!r}")
+    factor = 1.0 if speed is None else float(speed)
+    # the speed applies before resampling: --motion-rate is the rate of the motion as played
+    motion = motion_from_bvh(take, skeleton, rate=args.motion_rate, speed=factor)
     if args.duration is not None:
         if not math.isfinite(args.duration) or args.duration <= 0.0:
             raise ConfigError(f"--duration: must be a positive number of seconds, got {args.duration!r}")
-        keep = motion.time <= motion.time[0] + args.duration + 1e-9
+        keep = motion.time <= motion.time[0] + args.duration / factor + 1e-9
         motion = type(motion)(motion.time[keep], motion.root_position[keep], motion.rotation[keep])
-    speed = getattr(args, "speed", None)
-    if speed is not None:
-        if not math.isfinite(speed) or speed <= 0.0:
-            raise ConfigError(f"--speed: must be a positive factor, got {args.speed!r}")
-        motion = type(motion)(motion.time / speed, motion.root_position, motion.rotation)
     if motion.n_samples < 3:
         raise InputError(f"{args.bvh}: the take has {motion.n_samples} frames; the garment needs at least 3")
     layout = load_layout(args.layout, skeleton=skeleton)

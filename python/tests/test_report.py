@@ -598,3 +598,219 @@ def test_report_ablation_option_passes_the_study_as_baseline(simulated, small_ab
                                                                       default=str)
     assert seen[0].settings["source"] == "recordings" and seen[0].settings["byte_path"] == "python"
     assert (out / "ablation.csv").read_text(encoding="utf-8") == small_ablation.to_csv()
+
+
+# --------------------------------------------------------------------------
+# thesis method versus fusion, uncalibrated versus calibrated
+
+
+def _v3():
+    from loomcap.garment import GarmentParams
+
+    return GarmentParams(packet_version=3)
+
+
+@pytest.fixture(scope="module")
+def method_studies() -> dict[int, dict[str, accuracy.StudyResult]]:
+    """Per seed the tiny study (1 subject, test 1) with each method on v3 packets."""
+    return {seed: {method: accuracy.run_study(1, [1], duration_s=STUDY_S, seed=seed, progress=False,
+                                              params=_v3(), method=method)
+                   for method in ("thesis", "fusion")} for seed in (2011, 2012)}
+
+
+@pytest.fixture(scope="module")
+def calibrated() -> dict[int, object]:
+    from loomcap.calibration import calibrated_study
+
+    return {seed: calibrated_study(1, [1], seed=seed, duration_s=2.0, progress=False) for seed in (2011, 2012)}
+
+
+def _column_means(study: accuracy.StudyResult, kind: str) -> np.ndarray:
+    """Independent of StudyResult.aggregates: the mean over the unflagged tests of each column's test mean."""
+    unit = "mm" if kind == "marker" else "deg"
+    table = getattr(study, f"{kind}_mean_{unit}")
+    return np.nanmean(table[~study.flagged], axis=0)
+
+
+def _read_comparison(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="", encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_v3_packets_leave_the_thesis_method_unchanged(method_studies):
+    v1 = accuracy.run_study(1, [1], duration_s=STUDY_S, seed=2011, progress=False)
+    v3 = method_studies[2011]["thesis"]
+    assert v3.settings["garment"]["packet_version"] == 3 and v1.settings["garment"]["packet_version"] == 1
+    for name in ("marker_mean_mm", "segment_mean_deg", "joint_mean_deg"):
+        np.testing.assert_array_equal(getattr(v3, name), getattr(v1, name))
+    # the fusion filter reads other fields of the same packets: other numbers
+    assert not np.allclose(method_studies[2011]["fusion"].segment_mean_deg, v3.segment_mean_deg)
+
+
+def test_every_section_renders_from_the_studies(method_studies, calibrated, tmp_path, monkeypatch):
+    _render_only(monkeypatch, report.METHODS_FIGURE, report.CALIBRATION_FIGURE)
+    written = {}
+    for seed in (2011, 2012):
+        methods = method_studies[seed]
+        out = tmp_path / str(seed)
+        index = report.write_report(methods["thesis"], out, methods=methods, calibration=calibrated[seed])
+        page = index.read_text(encoding="utf-8")
+        assert "<h2>Thesis method versus fusion</h2>" in page and "<h2>Uncalibrated versus calibrated</h2>" in page
+        markdown = (out / "report.md").read_text(encoding="utf-8")
+        assert "## Thesis method versus fusion" in markdown and "## Uncalibrated versus calibrated" in markdown
+        for name in (report.METHODS_FIGURE, report.CALIBRATION_FIGURE):
+            assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+            assert f'src="{name}"' in page
+        links = _Links()
+        links.feed(page)
+        assert links.scripts == 0 and all((out / link).exists() for link in links.links)
+        rows = _read_comparison(out / "methods.csv")
+        for kind, _, columns, _, _ in report.KINDS:
+            expected = {m: _column_means(s, kind) for m, s in methods.items()}
+            got = [r for r in rows if r["kind"] == kind]
+            assert [r["column"] for r in got] == list(columns) + ["mean of the columns"]
+            for method in ("thesis", "fusion"):
+                values = np.array([float(r[method]) for r in got[:-1]])
+                np.testing.assert_allclose(values, expected[method], atol=6e-5)
+                assert float(got[-1][method]) == pytest.approx(np.nanmean(expected[method]), abs=6e-5)
+        calibration_rows = _read_comparison(out / "calibration.csv")
+        study = calibrated[seed]
+        assert set(calibration_rows[0]) >= {"thesis", "functional", "static"}
+        for kind, _, columns, _, _ in report.KINDS:
+            got = [r for r in calibration_rows if r["kind"] == kind][:-1]
+            for variant in ("thesis", "functional"):
+                np.testing.assert_allclose([float(r[variant]) for r in got],
+                                           _column_means(study.studies[variant], kind), atol=6e-5)
+        truth = _read_comparison(out / "calibration_truth.csv")
+        assert [r["node"] for r in truth] == list(study.node_names)
+        # each variant's table cell is in the page as printed
+        marker_mean = _column_means(methods["fusion"], "marker")
+        assert f"<td>{marker_mean[0]:.1f}</td>" in page
+        written[seed] = ((out / "methods.csv").read_text(), (out / "calibration.csv").read_text())
+    assert written[2011][0] != written[2012][0] and written[2011][1] != written[2012][1]
+
+
+def test_comparison_needs_studies_of_the_same_data(method_studies, study):
+    with pytest.raises(LoomcapError, match="at least two"):
+        report.comparison_rows({"thesis": study})
+    with pytest.raises(LoomcapError, match="not the same data"):
+        report.comparison_rows({"thesis": method_studies[2011]["thesis"], "fusion": study})
+    with pytest.raises(LoomcapError, match="CalibratedStudy"):
+        report.write_report(study, Path("/nonexistent/never"), calibration=object())
+    text = report.format_comparison(method_studies[2011], "thesis method versus fusion")
+    assert "mean of the columns" in text and "fusion" in text
+
+
+def test_report_method_flags_reach_the_study(method_studies, calibrated, tmp_path, capsys, monkeypatch):
+    _render_only(monkeypatch)
+    from loomcap import calibration
+
+    calls: list[dict] = []
+    tiny = method_studies[2011]
+
+    def fake_study(subjects, tests, **kwargs):
+        calls.append({"subjects": subjects, "tests": list(tests), **kwargs})
+        return tiny[kwargs.get("method", "thesis")]
+
+    cal_calls: list[tuple] = []
+
+    def fake_calibrated(subjects, tests, **kwargs):
+        cal_calls.append((list(subjects), list(tests), kwargs))
+        return calibrated[2011]
+
+    monkeypatch.setattr(accuracy, "run_study", fake_study)
+    monkeypatch.setattr(calibration, "calibrated_study", fake_calibrated)
+    out = tmp_path / "rep"
+    common = ["report", "--subjects", "1", "--tests", "1", "--duration", "2.5", "--seed", "5", "--out", str(out),
+              "--no-progress"]
+    assert cli.main(common + ["--method", "fusion"]) == 0
+    assert {c["method"] for c in calls} == {"fusion"} and all(c["params"].packet_version == 3 for c in calls)
+    assert not (out / "methods.csv").exists()
+    capsys.readouterr()
+    calls.clear()
+    assert cli.main(common + ["--compare-methods", "--calibration", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert [c["method"] for c in calls if c["tests"] == [1]] == ["thesis", "fusion"]
+    assert all(c["params"].packet_version == 3 and c["seed"] == 5 and c["duration_s"] == 2.5 for c in calls)
+    assert set(data["methods"]) == {"thesis", "fusion"}
+    assert data["methods"]["fusion"] == json.loads(json.dumps(tiny["fusion"].aggregates()))
+    subjects, tests, options = cal_calls[0]
+    assert subjects == list(tiny["thesis"].subjects) and tests == [1]
+    assert options["seed"] == 2011 and options["duration_s"] == STUDY_S  # the study's own settings
+    assert options["params"].packet_version == 1
+    assert data["calibration"]["thesis"]["marker_mean_mm"] == calibrated[2011].summary()["thesis"]["marker_mean_mm"]
+    assert (out / "methods.csv").is_file() and (out / "calibration.csv").is_file()
+    assert cli.main(common + ["--method", "fusion", "--ablation"]) == 2
+    assert "--ablation" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(common + ["--method", "kalman"])
+
+
+def test_simulate_packet_version_and_compass_acceleration_flags(tmp_path):
+    from loomcap import onbody
+    from loomcap.simulate import add_arguments, params_from_args
+
+    parser = __import__("argparse").ArgumentParser()
+    add_arguments(parser)
+    assert params_from_args(parser.parse_args([])).packet_version == 1
+    assert params_from_args(parser.parse_args(["--packet-version", "3"])).packet_version == 3
+    assert params_from_args(parser.parse_args(["--packets", "v2"])).packet_version == 2
+    assert params_from_args(parser.parse_args(["--packets", "v2", "--packet-version", "2"])).packet_version == 2
+    with pytest.raises(ConfigError, match="disagree"):
+        params_from_args(parser.parse_args(["--packets", "v2", "--packet-version", "3"]))
+    assert params_from_args(parser.parse_args([])).compass_acceleration
+    assert not params_from_args(parser.parse_args(["--no-compass-acceleration"])).compass_acceleration
+    # they reach the recordings: v3 frames in the bridge stream, other compass angles without the acceleration
+    streams = {}
+    for name, extra in (("v3", ["--packet-version", "3"]), ("still", ["--no-compass-acceleration"]),
+                        ("default", [])):
+        out = tmp_path / name
+        assert cli.main(["simulate", "--subjects", "A", "--tests", "1", "--duration", "1.5", "--seed", "2011",
+                         "--out", str(out), "--no-optical", "--no-progress"] + extra) == 0
+        manifest = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+        records, _ = onbody.decode_bridge((out / "SubjectA" / "test1.bin").read_bytes())
+        streams[name] = (manifest["params"], records)
+    assert streams["v3"][0]["packet_version"] == 3 and not streams["still"][0]["compass_acceleration"]
+    kinds = {name: set(np.unique(r["kind"]).tolist()) for name, (_, r) in streams.items()}
+    assert onbody.KIND_V3 in kinds["v3"] and onbody.KIND_V3 not in kinds["default"]
+    assert onbody.KIND_V1_FULL in kinds["default"] and onbody.KIND_V1_FULL not in kinds["v3"]
+    full = {name: r[r["kind"] == onbody.KIND_V1_FULL] for name, (_, r) in streams.items() if name != "v3"}
+    assert full["still"].shape == full["default"].shape
+    angles = {name: np.stack([f[a] for a in ("heading", "pitch", "roll")], axis=1) for name, f in full.items()}
+    assert not np.array_equal(angles["still"], angles["default"])
+    np.testing.assert_array_equal(full["still"]["gyroscope"], full["default"]["gyroscope"])
+
+
+@pytest.fixture(scope="module")
+def simulated_v3(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("sim3")
+    assert cli.main(["simulate", "--subjects", "A", "--tests", "1", "--duration", str(DURATION_S),
+                     "--seed", "2011", "--out", str(out), "--no-progress", "--packet-version", "3"]) == 0
+    return out
+
+
+def test_recordings_with_v3_packets_compare_the_methods(simulated, simulated_v3, tmp_path, capsys, monkeypatch):
+    _render_only(monkeypatch)
+    with pytest.raises(LoomcapError, match=r"manifest\.json.*packet version 1.*v3"):
+        report.analyse_recordings(simulated, progress=False, method="fusion")
+    v1 = report.analyse_recordings(simulated, progress=False, keep_series=False)
+    thesis = report.analyse_recordings(simulated_v3, progress=False, keep_series=False)
+    fusion = report.analyse_recordings(simulated_v3, progress=False, keep_series=False, method="fusion")
+    np.testing.assert_array_equal(thesis.marker_mean_mm, v1.marker_mean_mm)
+    assert fusion.settings["method"] == "fusion" and thesis.settings["method"] == "thesis"
+    # the fusion analysis of the files is run_study's fusion study of the same seed (C3D float32 aside)
+    direct = accuracy.run_study(1, [1], duration_s=DURATION_S, seed=2011, progress=False, params=_v3(),
+                                method="fusion", byte_path="python")
+    np.testing.assert_allclose(fusion.marker_mean_mm, direct.marker_mean_mm, atol=1e-2)
+    # the demo's report step compares the methods when the simulate step wrote v3 packets
+    from loomcap import demo
+
+    (tmp_path / "demo").mkdir()
+    (tmp_path / "demo" / "simulate").symlink_to(simulated_v3, target_is_directory=True)
+    demo.report_step(tmp_path / "demo" / "report", ablation=False)
+    assert "thesis method versus fusion" in capsys.readouterr().out
+    rows = _read_comparison(tmp_path / "demo" / "report" / "methods.csv")
+    wrist = next(r for r in rows if r["column"] == "wrist_right")
+    assert float(wrist["fusion"]) == pytest.approx(_column_means(fusion, "marker")[accuracy.MARKER_COLUMNS.index(
+        "wrist_right")], abs=6e-5)
+    assert not (tmp_path / "demo" / "report" / "calibration.csv").exists()
