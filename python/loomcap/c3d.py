@@ -16,7 +16,9 @@ complaint and can crash on some corrupted ones; the check turns both into a
 
 :func:`write_c3d` writes 32-bit float C3D (``POINT:SCALE`` = −1) to a
 temporary file renamed over the target: missing markers as (0, 0, 0) with
-residual −1, present ones with residual 0.
+residual −1, present ones with residual 0. The header keeps the data's first
+frame number, so a file read, written and read again has the same
+``first_frame`` and ``time_s``.
 """
 
 from __future__ import annotations
@@ -389,14 +391,27 @@ def write_c3d(path: str | os.PathLike[str], data: Any) -> None:
     data : OpticalCapture or MarkerData
         ``labels`` (M,) ASCII strings, ``rate_hz`` and ``positions_mm``
         (F, M, 3) mm with NaN for missing markers. Only the recorded part of
-        an ``OpticalCapture`` is written (not its ground truth).
+        an ``OpticalCapture`` is written (not its ground truth). The
+        header's first frame is ``data.first_frame`` (1-based; 1 when the
+        data has none, as an ``OpticalCapture`` whose time starts at 0):
+        C3D stores no time column, a reader computes each frame's time as
+        ``(first_frame - 1 + k) / rate_hz`` s.
 
     Raises
     ------
     EncodeError
-        If the labels, rate or positions cannot be written.
+        If the labels, rate, first frame or positions cannot be written.
     """
     labels, rate, positions = _marker_arrays(data)
+    first_frame = getattr(data, "first_frame", 1)
+    if isinstance(first_frame, (bool, np.bool_)) or not isinstance(first_frame, (int, np.integer)):
+        raise EncodeError(f"data.first_frame: expected an integer frame number, got {first_frame!r}")
+    first_frame = int(first_frame)
+    if first_frame < 1:
+        raise EncodeError(f"data.first_frame: {first_frame} is not a 1-based frame number (at least 1)")
+    if first_frame - 1 + positions.shape[0] > 65535:
+        raise EncodeError(f"data.first_frame: frames {first_frame} to {first_frame - 1 + positions.shape[0]} "
+                          f"go past the 65535 a C3D header numbers")
     for k, label in enumerate(labels):
         if not label.isascii():
             raise EncodeError(f"data.labels[{k}]: {label!r} is not ASCII, which C3D labels must be")
@@ -410,6 +425,8 @@ def write_c3d(path: str | os.PathLike[str], data: Any) -> None:
     points[:3] = np.transpose(np.where(missing[:, :, None], 0.0, positions), (2, 1, 0))
     residuals = np.where(missing.T, -1.0, 0.0)[None]
     c3d = ezc3d.c3d()
+    # ezc3d counts the header's frames from 0, the file from 1.
+    c3d["header"]["points"]["first_frame"] = first_frame - 1
     c3d["parameters"]["POINT"]["RATE"]["value"] = [rate]
     c3d["parameters"]["POINT"]["LABELS"]["value"] = list(labels)
     c3d["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]

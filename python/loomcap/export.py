@@ -688,19 +688,22 @@ def read_sto(path: str | os.PathLike[str]) -> StoTable:
                   and (np.char.count(rows, ",") == 3 * len(names)).all())
     try:
         if shaped:
+            # comments=None: a '#' is not a number (loadtxt would drop the rest of the row)
             numbers = np.loadtxt(io.StringIO("\n".join(body).replace("\t", ",")), delimiter=",", ndmin=2,
-                                 dtype=np.float64)
+                                 dtype=np.float64, comments=None)
     except ValueError:
         pass
     if numbers is None or numbers.shape != (len(body), per_row) or not np.isfinite(numbers).all():
         _diagnose_sto(source, body, names, first_row)  # raises; only on the error path
         raise DecodeError(f"{source}: the data rows are malformed")
     time = numbers[:, 0]
-    if time.size > 1 and not (np.diff(time) > 0).all():
-        k = int(np.flatnonzero(np.diff(time) <= 0)[0]) + 1
+    increasing = time[1:] > time[:-1]  # not np.diff: the difference of two huge times overflows
+    if not increasing.all():
+        k = int(np.flatnonzero(~increasing)[0]) + 1
         raise DecodeError(f"{source}: line {first_row + k}: time {time[k]} does not increase")
     q = numbers[:, 1:].reshape(len(body), len(names), 4)
-    norm = np.linalg.norm(q, axis=-1)
+    with np.errstate(over="ignore"):  # a huge component: an infinite norm, reported below
+        norm = np.linalg.norm(q, axis=-1)
     off = np.argwhere(np.abs(norm - 1.0) > 1e-3)
     if off.size:
         k, n = (int(i) for i in off[0])

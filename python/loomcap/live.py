@@ -15,8 +15,9 @@ Sources:
   wearing a never-ending day of activity (:mod:`loomcap.activity`), paced
   at wall-clock speed. Its bridge stream is decoded (C) and run through an
   in-process model of ``motion_capture`` (:class:`HubModel`: the thesis
-  method per node, missing nodes as stale frames), whose off-body v2 bytes
-  enter the same path as a real link's.
+  method per node, missing nodes as stale frames, stuck and saturated
+  sensors by :class:`SensorWatch`), whose off-body v2 bytes enter the same
+  path as a real link's; its health events go to the nodes' health.
 - ``--serial PORT``, ``--tcp HOST:PORT``: a real hub's off-body stream
   (``--tcp`` reconnects with backoff 0.1 s doubling to 5 s).
 - ``--replay FILE``: a recording (raw log with kind 5 frames, or a
@@ -73,6 +74,8 @@ __all__ = [
     "STALL_AFTER_S",
     "find_web_dist",
     "check_bind",
+    "SENSORS",
+    "SensorWatch",
     "HubModel",
     "BodyModel",
     "Calibration",
@@ -163,6 +166,112 @@ def check_bind(bind: str, token: str | None) -> None:
 
 # ---- the in-process hub ------------------------------------------------------------------
 
+#: The sensors the hub watches, in the order of ``hub/src/hub_faults.h``.
+SENSORS = ("accelerometer", "gyroscope", "compass")
+#: ADXL345 full-resolution rails, counts (``docs/hub.md``).
+ACCEL_RAILS = (-4096, 4095)
+#: LPR530AL full scale, ±300 deg/s, in rad/s.
+GYRO_FULL_SCALE_RAD_S = math.radians(300.0)
+
+
+def _runs(values: np.ndarray, last: np.ndarray | None, run: int) -> np.ndarray:
+    """(n,) length of the run of identical readings (every axis) ending at each of
+    ``values`` (n, 3), continuing a run of ``run`` readings equal to ``last``."""
+    n = len(values)
+    same = np.zeros(n, dtype=bool)
+    if n > 1:
+        same[1:] = np.all(values[1:] == values[:-1], axis=1)
+    if last is not None and n:
+        same[0] = bool(np.all(values[0] == last))
+    index = np.arange(n, dtype=np.int64)
+    start = np.maximum.accumulate(np.where(~same, index, -1)) if n else index
+    return np.where(start >= 0, index - start + 1, index + 1 + run)
+
+
+def _edges(flag: np.ndarray, before: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Indices where the boolean sequence ``flag`` (n,) turns on and off, after ``before``."""
+    previous = np.concatenate(([before], flag[:-1]))
+    return np.flatnonzero(flag & ~previous), np.flatnonzero(~flag & previous)
+
+
+class SensorWatch:
+    """``motion_capture``'s stuck and saturated sensor rule (``hub/src/hub_faults.c``,
+    ``docs/hub.md``) for one node's packets, a chunk at a time.
+
+    A sensor is stuck once ``stuck_after`` consecutive packets carried
+    identical readings on every axis (``stuck-<sensor>``), until a reading
+    differs (``unstuck-<sensor>``). It is saturated while a reading touches
+    a rail (``saturated-<sensor>`` on the first such reading,
+    ``unsaturated-<sensor>`` on the first one back in range): the ADXL345's
+    −4096 or 4095 counts on any axis; a gyroscope ADC code of 0 or the
+    count maximum, or within one count of the LPR530AL's ±300 deg/s
+    (``|count − zero| · scale ≥ 300 deg/s − scale``, rad/s). Watched: the
+    accelerometer in every packet, the gyroscope in every packet but v2,
+    the compass (heading, pitch, roll; it does not saturate) in v1 full
+    packets.
+
+    Parameters
+    ----------
+    stuck_after : int
+        Identical readings that make a sensor stuck (the hub's ⌈sync rate⌉,
+        one second), at least 2.
+    scales : loomcap.onbody.NodeScales, optional
+        The node's gyroscope zero (counts), scale (rad/s per count) and
+        count maximum; the datasheet defaults when omitted.
+    """
+
+    def __init__(self, stuck_after: int, scales: onbody.NodeScales | None = None) -> None:
+        scales = onbody.NodeScales() if scales is None else scales
+        self.stuck_after = max(2, int(stuck_after))
+        self._zero = np.asarray(scales.gyroscope_zero, dtype=np.float64)
+        self._scale = np.asarray(scales.gyroscope_scale, dtype=np.float64)
+        self._count_max = int(scales.gyroscope_count_max)
+        self._last: list[np.ndarray | None] = [None, None, None]
+        self._run = [0, 0, 0]
+        #: Per sensor (in :data:`SENSORS` order): stuck now.
+        self.stuck = [False, False, False]
+        #: Per sensor: saturated now.
+        self.saturated = [False, False, False]
+
+    def _gyro_railed(self, counts: np.ndarray) -> np.ndarray:
+        rate = np.abs((counts - self._zero) * self._scale)
+        return np.any((counts == 0) | (counts >= self._count_max) | (rate >= GYRO_FULL_SCALE_RAD_S - self._scale),
+                      axis=1)
+
+    def update(self, rows: np.ndarray) -> list[tuple[int, str]]:
+        """Watches one node's packets (:data:`loomcap.onbody.RECORD_DTYPE`, stream
+        order, no sync records); returns the events ``(row index, name)`` in
+        row order, e.g. ``(49, "stuck-gyroscope")``."""
+        kinds = rows["kind"]
+        chosen = (np.ones(len(rows), dtype=bool), kinds != onbody.KIND_V2, kinds == onbody.KIND_V1_FULL)
+        events: list[tuple[int, int, str]] = []
+        for s, sensor in enumerate(SENSORS):
+            where = np.flatnonzero(chosen[s])
+            if not len(where):
+                continue
+            picked = rows[where]
+            if s == 0:
+                values = picked["accelerometer"].astype(np.int64)
+                railed = np.any((values <= ACCEL_RAILS[0]) | (values >= ACCEL_RAILS[1]), axis=1)
+            elif s == 1:
+                values = picked["gyroscope"].astype(np.int64)
+                railed = self._gyro_railed(values.astype(np.float64))
+            else:
+                values = np.stack([picked["heading"], picked["pitch"], picked["roll"]], axis=1).astype(np.int64)
+                railed = np.zeros(len(picked), dtype=bool)
+            runs = _runs(values, self._last[s], self._run[s])
+            on, off = _edges(runs >= self.stuck_after, self.stuck[s])
+            events += [(int(where[i]), 0, f"stuck-{sensor}") for i in on]
+            events += [(int(where[i]), 1, f"unstuck-{sensor}") for i in off]
+            on, off = _edges(railed, self.saturated[s])
+            events += [(int(where[i]), 2, f"saturated-{sensor}") for i in on]
+            events += [(int(where[i]), 3, f"unsaturated-{sensor}") for i in off]
+            self._last[s], self._run[s] = values[-1].copy(), int(runs[-1])
+            self.stuck[s] = bool(runs[-1] >= self.stuck_after)
+            self.saturated[s] = bool(railed[-1])
+        events.sort(key=lambda e: (e[0], e[1]))
+        return [(index, name) for index, _, name in events]
+
 
 class HubModel:
     """``motion_capture``'s rules (``docs/hub.md``) on decoded bus records, in
@@ -174,7 +283,11 @@ class HubModel:
     quaternion, flags 0; no frame until the orientation is known. Every sync
     interval an expected node sent nothing in gets one frame with its last
     orientation and the stale flag. Expected nodes are ``expected_ids``.
-    The link sequence counts every frame made.
+    The link sequence counts every frame made. Every packet, duplicates
+    included, is watched for a stuck or saturated sensor by the node's
+    :class:`SensorWatch` (one second: ⌈``rate_hz``⌉ identical readings); the
+    health events wait in :attr:`sensor_events` until taken
+    (:meth:`take_sensor_events`).
 
     Parameters
     ----------
@@ -195,6 +308,31 @@ class HubModel:
         self.sequence = 0
         self.frames = 0
         self.stale_frames = 0
+        self.stuck_after = max(2, math.ceil(self.rate_hz))
+        #: The gyroscope ADC's largest code (datasheet scales), counts.
+        self.gyro_count_max = onbody.NodeScales().gyroscope_count_max
+        self._watches: dict[int, SensorWatch] = {}
+        #: Health events not yet taken: ``(sample, node ID, name)`` in stream order.
+        self.sensor_events: list[tuple[int, int, str]] = []
+
+    def take_sensor_events(self, up_to_sample: int | None = None) -> list[tuple[int, int, str]]:
+        """Removes and returns the waiting health events (all, or those of samples
+        ``<= up_to_sample``), as ``(sample, node ID, name)``."""
+        if up_to_sample is None:
+            taken, self.sensor_events = self.sensor_events, []
+            return taken
+        taken = [e for e in self.sensor_events if e[0] <= up_to_sample]
+        self.sensor_events = [e for e in self.sensor_events if e[0] > up_to_sample]
+        return taken
+
+    def _watch(self, node: int, rows: np.ndarray) -> None:
+        watch = self._watches.get(node)
+        if watch is None:
+            watch = self._watches[node] = SensorWatch(self.stuck_after)
+        found = watch.update(rows)
+        if found:
+            samples = rows["sample"]
+            self.sensor_events.extend((int(samples[i]), node, name) for i, name in found)
 
     def process(self, records: np.ndarray) -> np.ndarray:
         """Frames (M,) of :data:`loomcap.offbody.RECORD_DTYPE` for a chunk of
@@ -213,6 +351,7 @@ class HubModel:
             flags = np.zeros(0, dtype=np.uint8)
             if len(mine):
                 rows = records[packets[mine]]
+                self._watch(node, rows)
                 samples = rows["sample"].astype(np.int64)
                 keep = np.concatenate(([True], np.diff(samples) != 0))  # duplicates write no frame
                 rows, mine, samples = rows[keep], mine[keep], samples[keep]
@@ -256,6 +395,7 @@ class HubModel:
                 part["quaternion"] = q / np.linalg.norm(q, axis=1, keepdims=True)
                 part["version"] = 2
                 parts.append(part)
+        self.sensor_events.sort(key=lambda e: e[0])  # stable: each node's order kept
         if not parts:
             return np.zeros(0, dtype=offbody.RECORD_DTYPE)
         frames = np.concatenate(parts)
@@ -538,7 +678,8 @@ class LiveState:
         self._add(np.asarray(list(node_ids), dtype=np.int64))
 
     _FIELDS = {"frames": 0, "stale": 0, "dropped": 0, "disturbed_frames": 0, "last_sample": -1,
-               "last_fresh": np.nan, "last_disturbed": np.nan, "heading_step_deg": np.nan}
+               "last_fresh": np.nan, "last_disturbed": np.nan, "heading_step_deg": np.nan,
+               "stuck": 0, "saturated": 0}  # the last two: bit masks over SENSORS
 
     def _add(self, new_ids: np.ndarray) -> None:
         new_ids = np.setdiff1d(np.unique(new_ids), self.ids)
@@ -568,6 +709,29 @@ class LiveState:
         """A new link (reconnect, replay seek): sequence and sample numbers start afresh."""
         self.last_sequence = None
         self._columns["last_sample"][:] = -1
+
+    def sensor_events(self, events) -> None:
+        """Takes the hub's health events ``(sample, node ID, name)`` (stream order;
+        names as :class:`SensorWatch` gives them): a node's sensor is stuck
+        or saturated from its ``stuck-``/``saturated-`` event to the
+        matching ``unstuck-``/``unsaturated-`` one."""
+        events = list(events)
+        if not events:
+            return
+        ids = np.asarray([e[1] for e in events], dtype=np.int64)
+        if np.any(self._slot[ids] < 0):
+            self._add(ids[self._slot[ids] < 0])
+        c = self._columns
+        for _sample, node, name in events:  # a few events a second at most
+            kind, _, sensor = name.partition("-")
+            if sensor not in SENSORS or kind not in ("stuck", "unstuck", "saturated", "unsaturated"):
+                continue
+            slot, bit = self._slot[node], 1 << SENSORS.index(sensor)
+            column = "stuck" if kind.endswith("stuck") else "saturated"
+            if kind.startswith("un"):
+                c[column][slot] &= ~bit
+            else:
+                c[column][slot] |= bit
 
     def data_seen(self, now: float | None = None) -> None:
         """Bytes arrived (even if they held no complete frame yet)."""
@@ -650,10 +814,14 @@ class LiveState:
         ``heading_step_deg``: the heading correction at the node's last
         compass update, the twist about the vertical of ``q ⊗ q_prev*`` (an
         estimate of the heading disturbance: the compass disagreeing with
-        the gyroscope's integration), degrees; ``state``:
-        ``bad`` when no fresh frame came for :data:`BAD_AFTER_S` (or never),
-        ``warn`` when frames were dropped or a disturbance was flagged within
-        the window, else ``ok``.
+        the gyroscope's integration), degrees; ``stuck``, ``saturated``: the
+        sensors (names of :data:`SENSORS`) the hub reports stuck or saturated
+        now (:meth:`sensor_events`); ``state``: ``bad`` when no fresh frame
+        came for :data:`BAD_AFTER_S` (or never) or a sensor is stuck (its
+        readings carry no motion), ``warn`` when frames were dropped, a
+        disturbance was flagged within the window or a sensor is saturated
+        (its readings are clipped), else ``ok``; ``reasons``: why, one short
+        phrase each (empty when ``ok``).
         """
         now = self.clock() if now is None else now
         while self._history and self._history[0][0] < now - HEALTH_WINDOW_S:
@@ -667,15 +835,29 @@ class LiveState:
         c = self._columns
         age = now - c["last_fresh"]
         disturbed = now - c["last_disturbed"] <= HEALTH_WINDOW_S
-        state = np.where(~(age <= BAD_AFTER_S), "bad", np.where((drops > 0) | disturbed, "warn", "ok"))
+        stuck, saturated = c["stuck"], c["saturated"]
+        silent = ~(age <= BAD_AFTER_S)
+        state = np.where(silent | (stuck != 0), "bad",
+                         np.where((drops > 0) | disturbed | (saturated != 0), "warn", "ok"))
         out = []
         for k in np.argsort(self.ids):
             step = c["heading_step_deg"][k]
+            stuck_names = [name for b, name in enumerate(SENSORS) if int(stuck[k]) >> b & 1]
+            saturated_names = [name for b, name in enumerate(SENSORS) if int(saturated[k]) >> b & 1]
+            reasons = [f"{name} stuck" for name in stuck_names] + [f"{name} saturated" for name in saturated_names]
+            if silent[k]:
+                reasons.insert(0, "no fresh frame" if not np.isfinite(age[k])
+                               else f"no fresh frame for {float(age[k]):.1f} s")
+            if drops[k] > 0:
+                reasons.append(f"{int(drops[k])} frames dropped in the last {HEALTH_WINDOW_S:g} s")
+            if disturbed[k]:
+                reasons.append("magnetic disturbance")
             out.append({"id": int(self.ids[k]), "state": str(state[k]), "pps": round(float(fresh[k]) / HEALTH_WINDOW_S, 1),
                         "frames": int(c["frames"][k]), "dropped": int(c["dropped"][k]), "stale": int(c["stale"][k]),
                         "disturbed": bool(disturbed[k]), "disturbed_frames": int(c["disturbed_frames"][k]),
                         "heading_step_deg": None if not np.isfinite(step) else round(float(step), 2),
-                        "age_s": None if not np.isfinite(age[k]) else round(float(age[k]), 3)})
+                        "age_s": None if not np.isfinite(age[k]) else round(float(age[k]), 3),
+                        "stuck": stuck_names, "saturated": saturated_names, "reasons": reasons})
         return out
 
     def link(self, now: float | None = None) -> dict[str, Any]:
@@ -711,7 +893,10 @@ class SimSource:
     from the bus, so its frames are the hub's stale frames (flag 0x08,
     its last orientation sent before the dropout held); a stall sends
     nothing, and the periods due meanwhile are lost (the sample numbers
-    jump when the stream resumes).
+    jump when the stream resumes). The hub model's health events (a stuck
+    or saturated sensor, :class:`SensorWatch`) travel with their sync
+    period and reach ``on_sensor(events)`` when the period is due, stall or
+    not (they are the hub's, not the link's).
     """
 
     kind = "sim"
@@ -729,6 +914,7 @@ class SimSource:
         self.seed = int(seed)
         self.hub = HubModel(self.rate_hz, layout.ids)
         self.dropouts: dict[int, float] = {}  # node -> monotonic end
+        self.sensor_faults: dict[tuple[int, str, str], list] = {}  # (node, fault, sensor) -> [end, held reading]
         self.stall_until = 0.0
         self.periods = 0
         self.error: str | None = None
@@ -737,8 +923,10 @@ class SimSource:
         self._threads: list[threading.Thread] = []
         self._lock = threading.Lock()
 
-    def start(self, deliver: Callable[[bytes, float], None]) -> None:
+    def start(self, deliver: Callable[[bytes, float], None],
+              on_sensor: Callable[[list[tuple[int, int, str]]], None] | None = None) -> None:
         self._deliver = deliver
+        self._on_sensor = on_sensor
         for target in (self._produce, self._pace):  # noqa: B023
             thread = threading.Thread(target=target, daemon=True, name=f"live-sim-{target.__name__}")
             thread.start()
@@ -760,6 +948,55 @@ class SimSource:
             self.dropouts[node] = time.monotonic() + seconds
             return self.dropouts[node]
 
+    def sensor_fault(self, node: int, fault: str, sensor: str, seconds: float) -> float:
+        """Freezes (``fault="stuck"``) or rails (``"saturated"``) one sensor of
+        ``node`` for ``seconds``; returns the end (monotonic s).
+
+        Applied to the decoded bus records before the :class:`HubModel`, in
+        the producer, which runs about a second ahead of the display: a
+        stuck sensor repeats its first reading after the request, a
+        saturated one has its x axis at the rail (ADXL345 4095 counts, the
+        gyroscope ADC's count maximum). The compass does not saturate."""
+        if node not in self.hub.expected:
+            raise ConfigError(f"node 0x{node:02X} is not in the garment's layout "
+                              f"({', '.join(f'0x{n:02X}' for n in self.hub.expected)})")
+        if fault not in ("stuck", "saturated"):
+            raise ConfigError(f"fault: expected 'stuck' or 'saturated', got {fault!r}")
+        if sensor not in SENSORS or (fault == "saturated" and sensor == "compass"):
+            allowed = SENSORS if fault == "stuck" else SENSORS[:2]
+            raise ConfigError(f"sensor: expected one of {', '.join(allowed)} for a {fault} sensor, got {sensor!r}")
+        if not (0.0 < seconds <= 3600.0):
+            raise ConfigError(f"seconds: expected 0 < seconds <= 3600, got {seconds!r}")
+        with self._lock:
+            end = time.monotonic() + seconds
+            self.sensor_faults[(node, fault, sensor)] = [end, None]
+            return end
+
+    def _inject(self, records: np.ndarray) -> None:
+        """Applies the sensor faults in force to a chunk of decoded records (in place)."""
+        with self._lock:
+            now = time.monotonic()
+            for key in [k for k, (end, _) in self.sensor_faults.items() if now >= end]:
+                del self.sensor_faults[key]
+            active = list(self.sensor_faults.items())
+        kinds = records["kind"]
+        carries = {"accelerometer": kinds != onbody.KIND_SYNC,
+                   "gyroscope": (kinds != onbody.KIND_SYNC) & (kinds != onbody.KIND_V2),
+                   "compass": kinds == onbody.KIND_V1_FULL}
+        for (node, fault, sensor), entry in active:  # a few faults at most
+            rows = np.flatnonzero(carries[sensor] & (records["id"] == node))
+            if not len(rows):
+                continue
+            fields = ("heading", "pitch", "roll") if sensor == "compass" else (sensor,)
+            if fault == "saturated":
+                rail = ACCEL_RAILS[1] if sensor == "accelerometer" else self.hub.gyro_count_max
+                records[sensor][rows, 0] = rail
+                continue
+            if entry[1] is None:
+                entry[1] = tuple(np.array(records[name][rows[0]]) for name in fields)
+            for name, value in zip(fields, entry[1]):
+                records[name][rows] = value
+
     def stall(self, seconds: float) -> float:
         """The link carries nothing for ``seconds`` (the periods are lost); returns the end."""
         if not (0.0 < seconds <= 3600.0):
@@ -775,14 +1012,18 @@ class SimSource:
                                 chunk=0.5)
         decoder = onbody.BridgeDecoder()  # one stream: sample numbers carry on across parts
         for part in self.garment.stream(chunks):
-            frames = self.hub.process(decoder.feed(part.bridge))
+            records = decoder.feed(part.bridge)
+            if self.sensor_faults:
+                self._inject(records)
+            frames = self.hub.process(records)
             if not len(frames):
                 continue
             _, starts = np.unique(frames["sample"], return_index=True)
             for period in np.split(frames, starts[1:]):
+                events = self.hub.take_sensor_events(int(period["sample"][0]))
                 while not self._stop.is_set():
                     try:
-                        self._queue.put(period, timeout=0.2)
+                        self._queue.put((period, events), timeout=0.2)
                         break
                     except queue.Full:
                         continue
@@ -811,7 +1052,7 @@ class SimSource:
         k = 0
         while not self._stop.is_set():
             try:
-                frames = self._queue.get(timeout=0.2)
+                frames, events = self._queue.get(timeout=0.2)
             except queue.Empty:
                 continue
             due = start_mono + k * period
@@ -824,6 +1065,8 @@ class SimSource:
             with self._lock:
                 stalled = now < self.stall_until
                 dropped = [n for n, end in self.dropouts.items() if now < end]
+            if events and self._on_sensor is not None:
+                self._on_sensor(events)
             if stalled:
                 continue
             frames = frames.copy()
@@ -1175,6 +1418,7 @@ class LiveServer:
         self.decoder = offbody.StreamDecoder(2)
         self.recorder = None
         self.record_summary: dict[str, Any] | None = None
+        self.record_error: str | None = None
         self.events: deque = deque(maxlen=20)
         self.frames_sent = 0
         self.broadcasts = 0
@@ -1201,22 +1445,23 @@ class LiveServer:
 
     def on_bytes(self, data: bytes, emit_wall: float) -> None:
         """Bytes from a live source (in the loop's thread): recorded, decoded, taken into the state."""
-        if self.recorder is not None:
-            try:
-                self.recorder.feed(data)
-                self.recorder.maybe_sync()
-            except OSError as error:
-                self._event(f"recording stopped: {error}")
-                self._stop_recording()
+        self._record(lambda: (self.recorder.feed(data), self.recorder.maybe_sync()))
         frames = self.decoder.feed(data)
         self.state.ingest(frames, emit_wall=emit_wall)
+
+    def on_sensor_events(self, events: list[tuple[int, int, str]]) -> None:
+        """The in-process hub's health events (in the loop's thread): into the
+        nodes' health, the page's event list and the recording (kind 4)."""
+        self.state.sensor_events(events)
+        for sample, node, name in events:
+            text = f"{name} sample={sample} nodes=0x{node:02X}"  # the hub's health line
+            self._event(text)
+            self._record(lambda t=text: self.recorder.event(t))
 
     def on_link(self, text: str) -> None:
         self.decoder = offbody.StreamDecoder(2)
         self.state.reset_link()
-        if self.recorder is not None:
-            self.recorder.end_of_link()
-            self.recorder.event(text)
+        self._record(lambda: (self.recorder.end_of_link(), self.recorder.event(text)))
         self._event(text)
 
     def on_replay(self, frames: np.ndarray, seek: bool) -> None:
@@ -1226,6 +1471,33 @@ class LiveServer:
 
     def _event(self, text: str) -> None:
         self.events.append({"t_ms": round(time.time() * 1000.0, 1), "text": text})
+
+    def _record(self, write: Callable[[], Any]) -> None:
+        """Runs ``write`` (writes of the recorder) if a recording is on; a write
+        that fails (:class:`loomcap.record.RecordingWriteError`: a full disk,
+        a file-size limit, an I/O error) ends the recording, which the
+        recorder has left ending with its last whole record, and is reported
+        on the page (:attr:`record_error`, an event); serving goes on."""
+        if self.recorder is None:
+            return
+        from loomcap.record import RecordingWriteError
+
+        try:
+            write()
+        except (RecordingWriteError, OSError) as error:
+            self._recording_failed(str(error) if isinstance(error, RecordingWriteError)
+                                   else f"{self.recorder.summary.path}: cannot write ({error.strerror or error})")
+
+    def _recording_failed(self, message: str) -> None:
+        self.record_error = message
+        self._event(f"recording stopped: {message}")
+        recorder, self.recorder = self.recorder, None
+        if recorder is not None:
+            try:
+                self.record_summary = recorder.close("write error").as_dict()
+            except OSError as error:  # closing a file on a failing disk
+                self.record_summary = dict(recorder.summary.as_dict(), stop_reason="write error",
+                                           close_error=str(error))
 
     # -- commands --
 
@@ -1237,17 +1509,28 @@ class LiveServer:
             return self.recording_state()
         from loomcap.record import Recorder
 
+        from loomcap.record import RecordingWriteError
+
         directory = Path(self.config.record_dir)
-        directory.mkdir(parents=True, exist_ok=True)
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         path = directory / f"live-{stamp}.lcraw"
-        number = 1
-        while path.exists():
-            number += 1
-            path = directory / f"live-{stamp}-{number}.lcraw"
-        self.recorder = Recorder(path, version=2)
-        self.recorder.event(f"loomcap live: {self.config.source} {self.config.address or ''}".strip())
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            number = 1
+            while path.exists():
+                number += 1
+                path = directory / f"live-{stamp}-{number}.lcraw"
+            self.recorder = Recorder(path, version=2)
+        except (RecordingWriteError, OSError) as error:
+            message = str(error) if isinstance(error, RecordingWriteError) else \
+                f"{path}: cannot create the recording ({error.strerror or error})"
+            self.record_error = message
+            self._event(f"recording not started: {message}")
+            return self.recording_state()
+        self.record_error = None
         self._event(f"recording to {path}")
+        self._record(lambda: self.recorder.event(
+            f"loomcap live: {self.config.source} {self.config.address or ''}".strip()))
         return self.recording_state()
 
     def _stop_recording(self) -> dict[str, Any] | None:
@@ -1265,11 +1548,14 @@ class LiveServer:
         return {"recording": False, "last": summary if summary is not None else self.record_summary}
 
     def recording_state(self) -> dict[str, Any]:
+        """``recording`` (bool); while on, its ``path``, ``frames`` and ``bytes``;
+        ``last``: the summary of the last recording; ``error``: why the last
+        recording stopped or did not start when it was a write error, else None."""
         if self.recorder is None:
-            return {"recording": False, "last": self.record_summary}
+            return {"recording": False, "last": self.record_summary, "error": self.record_error}
         summary = self.recorder.summary
         return {"recording": True, "path": summary.path, "frames": summary.frames, "bytes": summary.bytes,
-                "last": self.record_summary}
+                "last": self.record_summary, "error": None}
 
     def calibrate(self) -> dict[str, Any]:
         self.calibration.start(time.monotonic(), dict(self.state.q))
@@ -1296,6 +1582,9 @@ class LiveServer:
             return {"dropout": self.sim_dropout(message.get("node"), message.get("seconds", 5))}
         if kind == "sim_stall":
             return {"stall": self.sim_stall(message.get("seconds", 2))}
+        if kind == "sim_fault":
+            return {"fault": self.sim_fault(message.get("node"), message.get("fault"), message.get("sensor"),
+                                            message.get("seconds", 5))}
         raise ConfigError(f"unknown command {kind!r}")
 
     def _sim(self) -> SimSource:
@@ -1308,6 +1597,12 @@ class LiveServer:
         self._sim().dropout(node_id, length)
         self._event(f"dropout of 0x{node_id:02X} for {length:g} s")
         return {"node": node_id, "seconds": length}
+
+    def sim_fault(self, node: Any, fault: Any, sensor: Any, seconds: Any) -> dict[str, Any]:
+        node_id, length = _node_id(node), _number(seconds, "seconds")
+        self._sim().sensor_fault(node_id, str(fault), str(sensor), length)
+        self._event(f"{fault} {sensor} of 0x{node_id:02X} for {length:g} s")
+        return {"node": node_id, "fault": fault, "sensor": sensor, "seconds": length}
 
     def sim_stall(self, seconds: Any) -> dict[str, Any]:
         length = _number(seconds, "seconds")
@@ -1355,8 +1650,7 @@ class LiveServer:
             await asyncio.sleep(max(0.0, next_time - time.monotonic()))
             if time.monotonic() - next_time > 1.0:  # fell far behind: do not catch up
                 next_time = time.monotonic()
-            if self.recorder is not None:
-                self.recorder.maybe_sync()
+            self._record(lambda: self.recorder.maybe_sync())
             if not self.clients:  # nobody watching: only the calibration moves on
                 self.calibration.update(time.monotonic(), self.state.q, self.body)
                 continue
@@ -1447,6 +1741,8 @@ class LiveServer:
                                                 "broadcasts": self.broadcasts}),
                 "/api/sim/dropout": ("POST", lambda: self.sim_dropout(arg("node"), arg("seconds", 5))),
                 "/api/sim/stall": ("POST", lambda: self.sim_stall(arg("seconds", 2))),
+                "/api/sim/fault": ("POST", lambda: self.sim_fault(arg("node"), arg("fault"), arg("sensor"),
+                                                                  arg("seconds", 5))),
                 "/api/record/start": ("POST", self.start_recording),
                 "/api/record/stop": ("POST", self.stop_recording),
                 "/api/calibrate": ("POST", self.calibrate),
@@ -1561,7 +1857,8 @@ class LiveServer:
             self.url += "?token=" + urllib.parse.quote(self.config.token)
         loop = asyncio.get_running_loop()
         if isinstance(self.source, SimSource):
-            self.source.start(lambda data, emit: loop.call_soon_threadsafe(self.on_bytes, data, emit))
+            self.source.start(lambda data, emit: loop.call_soon_threadsafe(self.on_bytes, data, emit),
+                              lambda events: loop.call_soon_threadsafe(self.on_sensor_events, events))
         elif isinstance(self.source, ReplaySource):
             self.source.start(self.on_replay)
         elif isinstance(self.source, SerialSource):

@@ -60,6 +60,41 @@ def test_reads_the_qualisys_sample():
     assert 100.0 < np.ptp(finite) < 5000.0
 
 
+@needs_sample
+def test_copy_of_the_qualisys_sample_keeps_its_frame_numbers_and_time(tmp_path):
+    data = c3d.read_c3d(SAMPLE)
+    copy = tmp_path / "copy.c3d"
+    c3d.write_c3d(copy, data)
+    # the header, decoded by hand: frames 705..1044 (1-based), as in the original
+    points, _, first, last = struct.unpack("<4H", copy.read_bytes()[2:10])
+    assert (points, first, last) == (55, 705, 1044)
+    back = c3d.read_c3d(copy)
+    assert back.first_frame == 705
+    np.testing.assert_array_equal(back.time_s, data.time_s)
+    assert back.time_s[0] == pytest.approx(3.52)
+    np.testing.assert_array_equal(back.missing, data.missing)
+    np.testing.assert_allclose(back.positions_mm, data.positions_mm, atol=1e-3, equal_nan=True)
+    # and once more: the copy of the copy is the same
+    again = tmp_path / "again.c3d"
+    c3d.write_c3d(again, back)
+    np.testing.assert_array_equal(c3d.read_c3d(again).time_s, data.time_s)
+
+
+def test_writer_refuses_first_frames_a_header_cannot_number(tmp_path):
+    capture = small_capture()
+    base = dict(labels=capture.labels, rate_hz=120.0, time_s=capture.time_s, positions_mm=capture.positions_mm)
+    with pytest.raises(EncodeError, match="first_frame: 0"):
+        c3d.write_c3d(tmp_path / "x.c3d", MarkerData(first_frame=0, **base))
+    with pytest.raises(EncodeError, match="65535"):
+        c3d.write_c3d(tmp_path / "x.c3d", MarkerData(first_frame=65535 - capture.frame_count + 2, **base))
+    with pytest.raises(EncodeError, match="integer"):
+        c3d.write_c3d(tmp_path / "x.c3d", MarkerData(first_frame=1.5, **base))  # type: ignore[arg-type]
+    assert not (tmp_path / "x.c3d").exists()
+    # the last frame a header can number is fine
+    c3d.write_c3d(tmp_path / "x.c3d", MarkerData(first_frame=65535 - capture.frame_count + 1, **base))
+    assert c3d.read_c3d(tmp_path / "x.c3d").time_s[-1] == pytest.approx(65534 / 120.0)
+
+
 def test_round_trip_keeps_markers_and_gaps(tmp_path):
     capture = small_capture()
     assert capture.missing.any()

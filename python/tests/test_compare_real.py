@@ -113,8 +113,9 @@ def test_missing_marker_frames_of_the_real_file_are_counted(real_c3d, garment_fo
                                 positions_mm=positions, first_frame=real_c3d.first_frame))
     back = read_c3d(gappy)
     assert back.frame_count == 340 and int((~np.isfinite(back.positions_mm).all(axis=-1)).any(axis=1).sum()) == 60
-    # (the copy's frames may be numbered from 1: align on its own first frame time)
-    spec = compare.load_mapping(_mapping(tmp_path / "lab.toml", C3D_LABELS, -float(back.time_s[0])))
+    # the copy keeps the original's frame numbers, so the original's time offset applies
+    np.testing.assert_array_equal(back.time_s, real_c3d.time_s)
+    spec = compare.load_mapping(_mapping(tmp_path / "lab.toml", C3D_LABELS, -float(real_c3d.time_s[0])))
     result = compare.compare_files(garment_for_c3d, gappy, spec)
     assert result.frames == 340 and result.frames_missing == 50
     complete = np.ones(340, dtype=bool)

@@ -17,10 +17,13 @@ Example counts are bounded so that this file runs in about half a minute;
 from __future__ import annotations
 
 import contextlib
+import math
 import os
+import re
 import signal
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -516,3 +519,82 @@ def test_cli_in_a_subprocess_prints_one_line_and_no_traceback(bad_files, case):
     assert "Traceback" not in done.stderr
     lines = [line for line in done.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith(f"loomcap {argv[0]}: error:"), done.stderr
+
+
+# ---- OpenSim quaternion tables (loomcap.export.read_sto) ------------------------------
+
+
+def sto_seed(tmp: Path) -> bytes:
+    """A three-column, eight-row table as :func:`loomcap.export.write_sto` writes it."""
+    from loomcap import export
+
+    rng = np.random.default_rng(11)
+    q = rng.normal(size=(8, 3, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    q[2, 1] = np.nan  # written as held from the row before
+    export.write_sto(tmp / "seed.sto", np.arange(8) / 60.0, ("pelvis_imu", "torso_imu", "humerus_r_imu"), q)
+    return (tmp / "seed.sto").read_bytes()
+
+
+@fuzz_settings(150)
+@given(data=st.data())
+def test_opensim_sto(tmp_path, data):
+    from loomcap import export
+
+    seed = cached("sto", lambda: sto_seed(tmp_path))
+    if data.draw(st.booleans()):
+        raw = data.draw(mutated(seed, head=len(seed)))
+    else:
+        # structured damage: a cell of the table replaced by a number, a word or nothing
+        lines = seed.decode().split("\n")
+        row = data.draw(st.integers(0, len(lines) - 1))
+        cells = lines[row].split("\t")
+        cell = data.draw(st.integers(0, len(cells) - 1))
+        cells[cell] = data.draw(st.one_of(
+            st.sampled_from(("", "nan", "inf", "-0", "1e308,1e308,1e308,1e308", "1,0,0", "1,0,0,0,0", "time",
+                             "1e-320,0,0,1", "0x1p0,0,0,0", "1_0", "#1,0,0,0", "1,0,0,0#x", "1,0,0,0 # note", "\"1\",0,0,0", "\x00", "\u00a01,0,0,0")),
+            st.text(max_size=12)))
+        lines[row] = "\t".join(cells)
+        raw = "\n".join(lines).encode("utf-8", errors="surrogatepass")
+    path = write(tmp_path, "fuzzed.sto", raw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # numpy overflow warnings count as failures too
+        table = check(export.read_sto, path)
+    if table is not None:
+        # what the reader promises of a table it accepts: its data rows hold numbers and nothing else
+        text = raw.decode("utf-8")
+        rows = text.splitlines()[[line.strip() for line in text.splitlines()].index("endheader") + 2:]
+        for line in rows:
+            assert re.fullmatch(r"[\s0-9eE+\-.,]*", line), f"accepted a data row that is not numbers: {line!r}"
+        assert table.quaternions.shape == (table.time_s.shape[0], len(table.labels), 4)
+        assert np.isfinite(table.quaternions).all() and np.isfinite(table.time_s).all()
+        assert (np.abs(np.linalg.norm(table.quaternions, axis=-1) - 1.0) <= 1e-3).all()
+        assert (np.diff(table.time_s) > 0).all()
+        assert math.isfinite(table.rate_hz) and table.rate_hz >= 0.0
+        table.in_ned()
+
+
+def test_sto_seed_is_read_back(tmp_path):
+    from loomcap import export
+
+    table = export.read_sto(write(tmp_path, "seed.sto", cached("sto", lambda: sto_seed(tmp_path))))
+    assert table.quaternions.shape == (8, 3, 4) and table.rate_hz == pytest.approx(60.0, rel=1e-5)
+
+
+def test_sto_extreme_numbers_are_named_errors_not_numpy_warnings(tmp_path):
+    from loomcap import export
+
+    head = "DataRate=60\nDataType=Quaternion\nendheader\ntime\tpelvis_imu\n"
+    cases = {"-1.7e308\t1,0,0,0\n1.7e308\t1,0,0,0\n": None,  # accepted: increasing, finite
+             "1.7e308\t1,0,0,0\n-1.7e308\t1,0,0,0\n": "line 6: time -1.7e\\+308 does not increase",
+             "0\t1e308,1e308,1e308,1e308\n": "not a unit quaternion \\(norm inf\\)",
+             "0\t1,0,0,0#x\n": "'1,0,0,0#x' is not a finite number"}
+    for k, (rows, error) in enumerate(cases.items()):
+        path = write(tmp_path, f"extreme{k}.sto", (head + rows).encode())
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            if error is None:
+                assert export.read_sto(path).time_s.tolist() == [-1.7e308, 1.7e308]
+            else:
+                with pytest.raises(LoomcapError, match=f"extreme{k}.sto: .*{error}"):
+                    export.read_sto(path)

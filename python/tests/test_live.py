@@ -561,3 +561,199 @@ def test_replay_refuses_a_file_without_frames(tmp_path):
     path.write_bytes(bytes(range(256)) * 4)
     with pytest.raises(InputError, match="noise.bin"):
         live.ReplaySource(path, load_layout("upper_body"))
+
+
+# ---- the hub's sensor health: stuck and saturated sensors -----------------------------------------
+
+
+def _watched(records: np.ndarray, rate_hz: float, ids, cuts=()) -> list[tuple[int, int, str]]:
+    """The HubModel's health events for ``records`` fed in chunks split at ``cuts``."""
+    hub = live.HubModel(rate_hz, ids)
+    for chunk in np.split(records, list(cuts)):
+        hub.process(chunk)
+    return hub.take_sensor_events()
+
+
+def _moving_accelerometer(records: np.ndarray) -> np.ndarray:
+    packets = records["kind"] != onbody.KIND_SYNC
+    records["accelerometer"][packets, 0] = np.arange(int(packets.sum())) % 200  # never two alike
+    return records
+
+
+def test_a_sensor_is_stuck_at_its_ceil_rate_th_identical_reading_whatever_the_chunks():
+    records = _moving_accelerometer(_bus([{0x10: "full", 0x11: "half"}] * 70))
+    packets = np.flatnonzero(records["kind"] != onbody.KIND_SYNC)
+    changed = packets[(records["sample"][packets] == 56) & (records["id"][packets] == 0x10)]
+    records["gyroscope"][changed[0], 2] = 513  # 0x10's gyroscope moves once, at sample 56
+    # docs/hub.md: stuck after ceil(rate) = 50 identical readings (samples 1..50), unstuck at the first change;
+    # the compass of full packets is watched too, not that of half packets (they carry none)
+    expected = [(50, 0x10, "stuck-gyroscope"), (50, 0x10, "stuck-compass"), (50, 0x11, "stuck-gyroscope"),
+                (56, 0x10, "unstuck-gyroscope")]
+    for cuts in ((), (1,), (100, 101), (37, 150, 151, 152), tuple(range(5, len(records), 5))):
+        assert _watched(records, 50.0, (0x10, 0x11), cuts) == expected, cuts
+    # 50.2 Hz: ceil is 51 readings, one more
+    assert _watched(records, 50.2, (0x10, 0x11))[0] == (51, 0x10, "stuck-gyroscope")
+    # 49 identical readings are not enough
+    assert _watched(records[records["sample"] <= 49], 50.0, (0x10, 0x11)) == []
+
+
+def test_saturation_at_the_datasheet_rails_of_both_sensors():
+    # LPR530AL: 3.33 mV/(deg/s) at 1.23 V, full scale 300 deg/s, read by a 10-bit ADC against 3.3 V.
+    zero = 1.23 / 3.3 * 1024
+    scale = (3.3 / 1024) / (3.33e-3 * 180 / math.pi)  # rad/s per count
+    limit = math.radians(300.0) - scale  # within one count of full scale
+    low = math.floor(zero - limit / scale)  # largest saturated count below zero
+    high = math.ceil(zero + limit / scale)  # smallest saturated count above zero
+    assert (low, high) == (72, 691)
+    gyro_x = [500, high, high - 1, low + 1, low, 0, 1023, 300]
+    accel_x = [0, 4094, 4095, -4095, -4096, 100, 50, 25]
+    records = _bus([{0x10: "half"}] * len(gyro_x))
+    packets = np.flatnonzero(records["kind"] != onbody.KIND_SYNC)
+    records["gyroscope"][packets, 0] = gyro_x
+    records["accelerometer"][packets, 0] = accel_x
+    assert _watched(records, 50.0, (0x10,)) == [
+        # within one packet in the hub's order: by event (saturated- before unsaturated-), then by sensor
+        (2, 0x10, "saturated-gyroscope"), (3, 0x10, "saturated-accelerometer"), (3, 0x10, "unsaturated-gyroscope"),
+        (4, 0x10, "unsaturated-accelerometer"), (5, 0x10, "saturated-accelerometer"),
+        (5, 0x10, "saturated-gyroscope"), (6, 0x10, "unsaturated-accelerometer"),
+        (8, 0x10, "unsaturated-gyroscope")]
+
+
+def _hub_bin():
+    """``$LOOMCAP_HUB_BIN`` (``make test`` sets it to this build's hub), or None: a build
+    directory found by name could be an older build without the sensor watch."""
+    import os
+
+    from loomcap import hubrun
+
+    given = os.environ.get("LOOMCAP_HUB_BIN")
+    return hubrun.find_hub_bin(given) if given else None
+
+
+def test_the_in_process_hub_reports_what_motion_capture_reports(tmp_path):
+    """The same faulty garment stream through the C hub (its health log) and through HubModel."""
+    from loomcap import faults, hubrun
+
+    hub_bin = _hub_bin()
+    if hub_bin is None:
+        pytest.skip("LOOMCAP_HUB_BIN is not set (make test sets it after make c-build)")
+    samples = faults.garment_samples(3.0, test=2, seed=3)  # 151 pulses, 9 nodes, 50 Hz
+    state = faults.stick(samples, 2, 40, "gyroscope")
+    state = faults.stick(state, 5, 60, "accelerometer")
+    state = faults.saturate(state, 3, 100, 110, "gyroscope")
+    state = faults.saturate(state, 4, 120, 125, "accelerometer")
+    bridge = bytes(faults.bridge(state).bridge)
+    ids = samples.node_ids
+    result = hubrun.run_through_hub(bridge, tmp_path, "faulty", rate_hz=50.0, hub_bin=hub_bin,
+                                    nodes=",".join(f"0x{i:02X}" for i in ids))
+    health = faults.health_events(result["files"]["health"])
+    theirs = [(int(h["sample"]), int(h["node"]), str(h["event"])) for h in health if h["node"] >= 0
+              and h["event"] != "missing"]
+    records, _ = onbody.decode_bridge(bridge)
+    ours = _watched(records, 50.0, ids, cuts=(len(records) // 3, len(records) // 2))
+    assert len(theirs) >= 5 and sorted(ours) == sorted(theirs)
+
+
+def test_health_turns_red_for_a_stuck_sensor_and_amber_for_a_saturated_one_with_the_reason():
+    clock = [10.0]
+    state = live.LiveState((0x10, 0x11), clock=lambda: clock[0])
+    state.ingest(_frames([0x10, 0x11], 1))
+    assert [h["state"] for h in state.health()] == ["ok", "ok"]
+    state.sensor_events([(1, 0x10, "stuck-gyroscope"), (1, 0x11, "saturated-accelerometer")])
+    a, b = state.health()
+    assert (a["state"], a["stuck"], a["reasons"]) == ("bad", ["gyroscope"], ["gyroscope stuck"])
+    assert (b["state"], b["saturated"], b["reasons"]) == ("warn", ["accelerometer"], ["accelerometer saturated"])
+    state.sensor_events([(2, 0x10, "unstuck-gyroscope"), (2, 0x11, "unsaturated-accelerometer")])
+    assert [(h["state"], h["stuck"], h["saturated"], h["reasons"]) for h in state.health()] == [
+        ("ok", [], [], [])] * 2
+
+
+def test_the_simulator_injects_stuck_and_saturated_sensors_before_the_hub():
+    from loomcap.body import Skeleton
+
+    skeleton = Skeleton.from_height(1.78)
+    source = live.SimSource(load_layout("upper_body", skeleton=skeleton), skeleton, rate_hz=None, seed=5)
+    records = _moving_accelerometer(_bus([{0x13: "full", 0x14: "full"}] * 60))
+    packets = records["kind"] != onbody.KIND_SYNC
+    records["gyroscope"][packets] = 380 + np.arange(int(packets.sum()))[:, None] % 50  # moving
+    source.sensor_fault(0x13, "stuck", "gyroscope", 10.0)
+    source.sensor_fault(0x14, "saturated", "accelerometer", 10.0)
+    with pytest.raises(ConfigError, match="compass"):
+        source.sensor_fault(0x13, "saturated", "compass", 1.0)
+    with pytest.raises(ConfigError, match="not in the garment"):
+        source.sensor_fault(0x42, "stuck", "gyroscope", 1.0)
+    source._inject(records)
+    mine = records[packets & (records["id"] == 0x13)]
+    assert (mine["gyroscope"] == mine["gyroscope"][0]).all()
+    assert (records[packets & (records["id"] == 0x14)]["accelerometer"][:, 0] == 4095).all()
+    events = source.hub.take_sensor_events() or (source.hub.process(records), source.hub.take_sensor_events())[1]
+    assert (1, 0x14, "saturated-accelerometer") in events and (50, 0x13, "stuck-gyroscope") in events
+    assert not any(node == 0x13 and "accelerometer" in name for _, node, name in events)
+
+
+class _FullDisk:
+    """A file that takes ``room`` more bytes, then fails as a full disk does (ENOSPC)."""
+
+    def __init__(self, file, room: int) -> None:
+        self.file, self.room = file, room
+
+    def write(self, data) -> int:
+        import errno
+        import os
+
+        if self.room <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        written = self.file.write(bytes(data[:self.room]))
+        self.room -= written
+        return written
+
+    def __getattr__(self, name):
+        return getattr(self.file, name)
+
+
+def test_a_full_disk_stops_the_recording_reports_it_and_serving_goes_on(tmp_path):
+    from loomcap import rawlog
+
+    async def body(server, feeder, base):
+        await _wait(lambda: server.state.frames > 20)
+        status, _, reply = await _http(base + "/api/record/start", method="POST")
+        assert status == 200 and json.loads(reply)["recording"] is True
+        await _wait(lambda: server.recorder.summary.frames > 9 * 5)
+        writer = server.recorder.writer
+        writer._file = _FullDisk(writer._file, 1000)  # a disk with 1000 bytes left: a record is cut mid-way
+        await _wait(lambda: server.recorder is None)
+        frames_then = server.state.frames
+        await asyncio.sleep(0.3)
+        status, _, reply = await _http(base + "/api/status")
+        frame = json.loads(reply)["frame"]
+        assert status == 200 and server.state.frames > frames_then + 9 * 5  # still taking frames
+        assert {n["state"] for n in frame["nodes"]} == {"ok"}
+        return frame
+
+    frame = _run_server(tmp_path, body)
+    recording = frame["recording"]
+    assert recording["recording"] is False
+    assert "No space left on device" in recording["error"] and recording["error"].startswith(recording["last"]["path"])
+    assert recording["last"]["stop_reason"] == "write error"
+    assert any(e["text"].startswith("recording stopped: ") and "No space left on device" in e["text"]
+               for e in frame["events"])
+    # the file ends with its last whole record and decodes
+    log = rawlog.read_rawlog(recording["last"]["path"])
+    assert log.truncated_tail == 0
+    tracks = node_tracks(recording["last"]["path"])
+    assert sum(len(t.sample) for t in tracks.values()) == recording["last"]["frames"] > 9 * 5
+    for track in tracks.values():
+        assert np.all(np.diff(track.sample) == 1)
+
+
+def test_a_recording_that_cannot_start_is_reported_not_raised(tmp_path):
+    (tmp_path / "taken").write_text("a file where the directory should be")
+
+    async def body(server, feeder, base):
+        status, _, reply = await _http(base + "/api/record/start", method="POST")
+        state = json.loads(reply)
+        assert status == 200 and state["recording"] is False and "taken" in state["error"]
+        await _wait(lambda: server.state.frames > 20)  # serving goes on
+        return state
+
+    _run_server(tmp_path, body, record_dir=str(tmp_path / "taken"))

@@ -21,6 +21,7 @@ const live = {
   drawTimes: [],
   nodeStates: {},
   nodeColours: {},
+  nodeReasons: {},
   renderMs: 0,
   panelMs: 0,
   lastReply: null,
@@ -195,8 +196,13 @@ function updateTable(frame) {
     cells[2].textContent = String(node.dropped);
     cells[3].textContent = String(node.stale);
     cells[4].textContent = fmt(node.heading_step_deg, 1);
-    cells[5].textContent = `${node.calibrated ? '✓' : ''}${node.disturbed ? ' mag' : ''}`;
-    row.title = `${names.get(node.id)?.segment ?? ''}: last fresh frame ${fmt(node.age_s, 3)} s ago`;
+    // the hub's sensor health: a stuck sensor makes the node red, a saturated one amber
+    const sensors = [...(node.stuck ?? []).map((s) => `${s} stuck`), ...(node.saturated ?? []).map((s) => `${s} saturated`)];
+    cells[5].textContent = `${node.calibrated ? '✓' : ''}${node.disturbed ? ' mag' : ''}${sensors.length ? ` ${sensors.join(', ')}` : ''}`;
+    const reasons = node.reasons ?? [];
+    live.nodeReasons[node.id] = reasons;
+    row.title = `${names.get(node.id)?.segment ?? ''}: last fresh frame ${fmt(node.age_s, 3)} s ago`
+      + (reasons.length ? `; ${reasons.join('; ')}` : '');
   }
 }
 
@@ -255,8 +261,14 @@ function updateControls(frame) {
   record.classList.toggle('active', Boolean(recording));
   setText(record, recording ? 'Stop recording' : 'Start recording');
   const status = $('record-status');
+  const error = frame.recording?.error;
+  status.dataset.state = error ? 'error' : '';
   if (recording) {
     status.textContent = `recording ${frame.recording.frames} frames to ${frame.recording.path}`;
+  } else if (error) {
+    // a write error (a full disk): the recording stopped, its file ends with its last whole record
+    const last = frame.recording.last;
+    status.textContent = `recording stopped: ${error}${last ? ` (${last.frames} frames kept in ${last.path})` : ''}`;
   } else if (frame.recording?.last) {
     const last = frame.recording.last;
     status.textContent = `recorded ${last.frames} frames to ${last.path}`;

@@ -72,6 +72,26 @@ test("an injected node dropout turns that node's health red within a second", as
   await page.waitForFunction(() => document.querySelector('tr[data-node="19"]').dataset.state !== 'bad', null, { timeout: 6000 });
 });
 
+test('an injected stuck gyroscope turns that node red with the reason in its tooltip', async () => {
+  const reply = await fetch(new URL('/api/sim/fault?node=0x14&fault=stuck&sensor=gyroscope&seconds=4', server.url),
+    { method: 'POST' });
+  assert.equal(reply.status, 200);
+  assert.deepEqual(await reply.json(), { node: 20, fault: 'stuck', sensor: 'gyroscope', seconds: 4 });
+  // the producer runs about a second ahead, and the hub needs one second of identical readings
+  await page.waitForFunction(
+    (red) => document.querySelector('tr[data-node="20"]').dataset.state === 'bad'
+      && window.__live.nodeColours[20] === red
+      && document.querySelector('tr[data-node="20"]').title.includes('gyroscope stuck'), RED, { timeout: 5000 },
+  );
+  const reasons = await page.evaluate(() => window.__live.nodeReasons[20]);
+  assert.deepEqual(reasons, ['gyroscope stuck']);
+  const events = await page.evaluate(() => document.getElementById('events').textContent);
+  assert.ok(events.includes('stuck-gyroscope sample='), events);
+  // it clears once the readings move again
+  await page.waitForFunction(() => document.querySelector('tr[data-node="20"]').dataset.state !== 'bad', null,
+    { timeout: 8000 });
+});
+
 test('the record button produces a recording that loomcap decode reads', async () => {
   await page.click('#record');
   await page.waitForFunction(() => window.__live.frame.recording.recording === true, null, { timeout: 3000 });
@@ -102,10 +122,16 @@ test("the replay controls play, pause, change speed and scrub that recording", a
     assert.equal(await view.evaluate(() => window.__live.frame.replay.what), 'recording');
     const duration = await view.evaluate(() => window.__live.frame.replay.duration_s);
     assert.ok(duration > 1.0 && duration < 3.0, `recording of about 1.5 s, got ${duration}`);
-    assert.equal(await view.isVisible('#replay'), true);
-    await view.click('#play', { force: true }); // pause (or, had it ended, play again from the start)
+    // the panel shows the replay controls at its next redraw
+    await view.waitForSelector('#replay', { state: 'visible', timeout: 5000 });
     const replayState = () => view.evaluate(() => ({ ...window.__live.frame.replay, t: Date.now() }));
-    if ((await replayState()).position_s >= duration) await view.click('#play', { force: true });
+    // pause: #play toggles, and restarts a replay that has ended, so a click can race the end of the
+    // 1.5 s recording; click while it plays until it is seen paused
+    for (let attempt = 0; attempt < 4 && (await replayState()).playing; attempt++) {
+      await view.click('#play', { force: true });
+      await view.waitForFunction(() => window.__live.frame.replay.playing === false, null, { timeout: 1500 })
+        .catch(() => {});
+    }
     await view.waitForFunction(() => window.__live.frame.replay.playing === false, null, { timeout: 5000 });
     await view.selectOption('#speed', '0.25', { force: true });
     await view.locator('#scrub').fill('0.2', { force: true });
