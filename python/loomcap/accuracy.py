@@ -266,6 +266,7 @@ def node_orientations_from_bridge(
     integration: str = "trapezoidal",
     method: str = "thesis",
     declination_rad: float = 0.0,
+    sensor_calibration: Mapping[int, Any] | None = None,
 ) -> NodeOrientations:
     """Decode a bridge stream and run an orientation method per node, as the hub does.
 
@@ -311,6 +312,14 @@ def node_orientations_from_bridge(
     declination_rad : float
         Fusion only: magnetic declination, rad, east positive, added to the
         filter's heading (0: magnetic north).
+    sensor_calibration : mapping of int to loomcap.imucal.NodeCalibration, optional
+        Node ID → inertial calibration: each node's accelerometer (m/s²) and
+        gyroscope (rad/s) samples are corrected with it
+        (:meth:`~loomcap.imucal.NodeCalibration.apply_accelerometer`,
+        :meth:`~loomcap.imucal.NodeCalibration.apply_gyroscope`) before the
+        method runs; a node sending v1/v3 packets but missing from the
+        mapping is a :class:`~loomcap.errors.ConfigError`. None: no
+        correction.
 
     Returns
     -------
@@ -361,9 +370,16 @@ def node_orientations_from_bridge(
                 continue  # no magnetometer reading yet: unknown throughout
             start = int(index[v3[0]])
         span = np.arange(start, count)
+        gyro_si, accel_si = si["gyroscope"][rows], si["accelerometer"][rows]
+        if sensor_calibration is not None:
+            calibration = sensor_calibration.get(int(node))
+            if calibration is None:
+                raise ConfigError(f"sensor_calibration: no calibration for node 0x{int(node):02X}")
+            gyro_si = calibration.apply_gyroscope(gyro_si)
+            accel_si = calibration.apply_accelerometer(accel_si)
         gyro = np.empty((span.shape[0], 3))
         for axis in range(3):
-            gyro[:, axis] = np.interp(span, index, si["gyroscope"][rows, axis])
+            gyro[:, axis] = np.interp(span, index, gyro_si[:, axis])
         if method == "thesis":
             compass = np.full((span.shape[0], 3), np.nan)
             keep = index >= start
@@ -372,7 +388,7 @@ def node_orientations_from_bridge(
             continue
         accel = np.empty((span.shape[0], 3))
         for axis in range(3):
-            accel[:, axis] = np.interp(span, index, si["accelerometer"][rows, axis])
+            accel[:, axis] = np.interp(span, index, accel_si[:, axis])
         mag = np.full((span.shape[0], 3), np.nan)
         v3_rows = rows[v3]
         mag[index[v3] - start] = si["magnetometer"][v3_rows]
@@ -392,18 +408,21 @@ def _fill_rows(q: np.ndarray, present: np.ndarray) -> np.ndarray:
 
 
 def node_orientations_from_run(run: Any, *, integration: str = "trapezoidal",
-                               method: str = "thesis") -> NodeOrientations:
+                               method: str = "thesis",
+                               sensor_calibration: Mapping[int, Any] | None = None) -> NodeOrientations:
     """The node orientations the hub computes from a
     :class:`loomcap.garment.GarmentRun`'s bridge bytes with ``method``
     (``"thesis"`` or ``"fusion"``, see :func:`node_orientations_from_bridge`;
     ``"fusion"`` needs a garment sending v3 packets,
     ``GarmentParams(packet_version=3)``). Nothing else of the run is used
     but its layout's names, its sync rate and, for the fusion filter, the
-    declination its compasses were programmed with."""
+    declination its compasses were programmed with. ``sensor_calibration``
+    (node ID → :class:`loomcap.imucal.NodeCalibration`) is forwarded."""
     names = {node.id: node.name for node in run.layout.nodes}
     declination = _programmed_declination(run.params) if method == "fusion" else 0.0
     return node_orientations_from_bridge(run.bridge, sync_rate_hz=run.samples.sync_rate_hz, names=names,
-                                         integration=integration, method=method, declination_rad=declination)
+                                         integration=integration, method=method, declination_rad=declination,
+                                         sensor_calibration=sensor_calibration)
 
 
 #: Orientation methods of :func:`node_orientations_from_bridge`.
@@ -1860,14 +1879,16 @@ def firmware_bridge(run: Any) -> bytes:
 
 
 def _analyse_recording(recording: Any, *, analysis: AnalysisParams, keep_series: bool, byte_path: str,
-                       method: str) -> TestResult:
+                       method: str, sensor_calibration: Mapping[int, Any] | None = None) -> TestResult:
     """One study test: the recording's bytes (its own or the firmware's) →
     node orientations → :func:`analyse_test` against its optical capture."""
     from dataclasses import replace as _replace
 
     if byte_path == "firmware":
         recording = _replace(recording, bridge=firmware_bridge(recording))
-    options = {} if method == "thesis" else {"method": method}
+    options: dict[str, Any] = {} if method == "thesis" else {"method": method}
+    if sensor_calibration is not None:
+        options["sensor_calibration"] = sensor_calibration
     nodes = node_orientations_from_run(recording, **options)
     return analyse_test(nodes, recording.optical, ruler_mapping_from_capture(recording.ruler), params=analysis,
                         keep_series=keep_series)
@@ -1877,7 +1898,8 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
               params: Any = None, analysis: AnalysisParams | None = None, duration_s: float = 20.0,
               rate_hz: float = 1000.0, layout: Any = None, variability: Any = None,
               progress: bool | Callable[[int, int, str], Any] | None = None,
-              keep_series: bool = False, byte_path: str = "firmware", method: str = "thesis") -> StudyResult:
+              keep_series: bool = False, byte_path: str = "firmware", method: str = "thesis",
+              sensor_calibration: str | None = None) -> StudyResult:
     """The thesis's study on the virtual garment: garment → bytes → thesis method → analysis.
 
     Each subject wears one garment through all tests and each test is one
@@ -1926,6 +1948,14 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
         The orientation method per node, ``"thesis"`` (default) or another
         method :func:`node_orientations_from_run` accepts (forwarded to it
         as ``method=``).
+    sensor_calibration : {None, "six-position"}
+        None (default): the nodes' accelerometer and gyroscope samples are
+        used as the nominal scales give them. ``"six-position"``: each
+        garment's nodes are first calibrated by the simulated six-position
+        procedure (:func:`loomcap.imucal.calibrate_garment`, seeded from the
+        garment seed): ADXL345 offsets and gains by least squares on
+        |a| = g, gyroscope zero rates from the still poses; every test's
+        samples are corrected with them (:data:`SENSOR_CALIBRATIONS`).
 
     Returns
     -------
@@ -1950,6 +1980,9 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
         raise ConfigError(f"byte_path: expected one of {', '.join(BYTE_PATHS)}, got {byte_path!r}")
     if not isinstance(method, str) or not method:
         raise ConfigError(f"method: expected the name of an orientation method, got {method!r}")
+    if sensor_calibration not in SENSOR_CALIBRATIONS:
+        raise ConfigError(f"sensor_calibration: expected None or one of "
+                          f"{', '.join(c for c in SENSOR_CALIBRATIONS if c)}, got {sensor_calibration!r}")
     total = len(chosen) * len(test_numbers)
     bar = None
     report: Callable[[int, int, str], Any] | None = None
@@ -1973,6 +2006,11 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
                 raise ConfigError(f"layout: expected a GarmentLayout or a layout name, got {type(layout).__name__}")
             garment_seed = int(np.random.SeedSequence([seed, subject.seed]).generate_state(1)[0])
             garment = VirtualGarment(skeleton, wearer_layout, garment_params, seed=garment_seed)
+            calibrations = None
+            if sensor_calibration == "six-position":
+                from loomcap.imucal import calibrate_garment
+
+                calibrations = calibrate_garment(garment, seed=garment_seed)
             row = []
             for test in test_numbers:
                 trial = np.random.default_rng(np.random.SeedSequence([seed, subject.seed, test]))
@@ -1980,7 +2018,8 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
                                      variability=variability, rng=trial)
                 recording = garment.run(motion, trial=test)
                 row.append(_analyse_recording(recording, analysis=analysis, keep_series=keep_series,
-                                              byte_path=byte_path, method=method))
+                                              byte_path=byte_path, method=method,
+                                              sensor_calibration=calibrations))
                 done += 1
                 if report is not None:
                     report(done, total, f"{subject.name} test {test}")
@@ -1991,7 +2030,13 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
     settings = {"seed": int(seed), "duration_s": float(duration_s), "rate_hz": float(rate_hz),
                 "byte_path": byte_path, "method": method,
                 "analysis": analysis.to_dict(), "garment": garment_params.as_dict()}
+    if sensor_calibration is not None:
+        settings["sensor_calibration"] = sensor_calibration
     return StudyResult.from_results([s.name for s in chosen], test_numbers, rows, settings)
+
+
+#: Sensor calibrations :func:`run_study` can apply before the orientation method.
+SENSOR_CALIBRATIONS = (None, "six-position")
 
 
 def thesis_aggregates(*, exclude: Iterable[tuple[str, int]] = (("SubjectE", 8),)) -> dict[str, dict[str, Any]]:
@@ -2021,6 +2066,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="thesis", choices=ORIENTATION_METHODS,
                         help="node orientations: thesis (compass angles + gyroscope) or fusion (the fusion "
                              "filter on v3 packets' raw magnetometer; the garment then sends v3)")
+    parser.add_argument("--sensor-calibration", default="none", choices=("none", "six-position"),
+                        help="calibrate each node's accelerometer offsets/gains and gyroscope zero rates by "
+                             "the simulated six-position procedure before the orientation method (default none)")
     parser.add_argument("--byte-path", default="firmware", choices=BYTE_PATHS,
                         help="bridge bytes from the node firmware on the simulated bus (default) or the "
                              "garment's own packetiser")
@@ -2052,6 +2100,9 @@ def run(args: argparse.Namespace) -> int:
         from loomcap.garment import GarmentParams
 
         extra = {"method": method, "params": GarmentParams(packet_version=3)}
+    calibration = getattr(args, "sensor_calibration", "none")
+    if calibration != "none":
+        extra["sensor_calibration"] = calibration
     study = run_study(args.subjects, _parse_tests(args.tests), seed=args.seed, duration_s=args.duration,
                       analysis=AnalysisParams(reference=args.reference), progress=not args.no_progress,
                       byte_path=getattr(args, "byte_path", "firmware"), **extra)

@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "decode": ("loomcap.decode", "decode a bridge stream, off-body stream or raw log file"),
     "hardiron": ("loomcap.hardiron", "two-compass yard-stick hard-iron test (thesis 5.3.3, Table 5.2)"),
     "magcal": ("loomcap.magcal", "magnetometer calibration: HMC6343 hard-iron routine, ellipsoid fit, WMM declination"),
+    "imucal": ("loomcap.imucal", "accelerometer offsets/gains and gyroscope zero rates: simulated six-position take"),
     "simulate": ("loomcap.simulate", "simulate recordings with the virtual garment (thesis study, BVH, daily activity)"),
     "record": ("loomcap.record", "record the off-body stream from the hub (TCP, serial, file) into a raw log"),
     "report": ("loomcap.report", "run the accuracy study (thesis chapter 5) and write its HTML report"),

@@ -1,0 +1,206 @@
+"""Accelerometer and gyroscope calibration (loomcap.imucal)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+import pytest
+
+from loomcap import accuracy as acc
+from loomcap import imucal
+from loomcap import quaternion as quat
+from loomcap.errors import ConfigError, InputError
+from loomcap.garment import GarmentParams, VirtualGarment
+from loomcap.motion import default_subjects, thesis_test
+from loomcap.onbody import NodeScales
+from loomcap.sensors import STANDARD_GRAVITY, Adxl345, Adxl345Params
+
+G = STANDARD_GRAVITY
+SUBJECT = default_subjects()[0]
+SKELETON = SUBJECT.skeleton()
+
+
+def _synthetic(offset, gain, directions, per_pose=50, noise=0.0, seed=0):
+    """Still poses through m = gain * f + offset, with |f| = g (independent of the simulator)."""
+    rng = np.random.default_rng(seed)
+    unit = np.asarray(directions, dtype=float)
+    unit = unit / np.linalg.norm(unit, axis=1, keepdims=True)
+    force = np.repeat(unit * G, per_pose, axis=0)
+    readings = force * gain + offset + rng.normal(0.0, noise, force.shape)
+    mask = np.ones(readings.shape[0], dtype=bool)
+    mask[per_pose - 1::per_pose] = False  # one moving sample between poses
+    return readings, mask
+
+
+def test_exact_synthetic_poses_give_the_offsets_and_gains():
+    offset = np.array([0.31, -0.52, 0.77])
+    gain = np.array([1.012, 0.985, 1.004])
+    directions = np.vstack([np.eye(3), -np.eye(3), [[1, 1, 0], [0, -1, 1], [1, 0, -1]]])
+    readings, mask = _synthetic(offset, gain, directions)
+    fit = imucal.accelerometer_calibration(readings, still_mask=mask)
+    np.testing.assert_allclose(fit.offset_mps2, offset, atol=1e-8)
+    np.testing.assert_allclose(fit.gain, gain, atol=1e-9)
+    np.testing.assert_allclose(fit.gain_matrix, np.diag(gain), atol=1e-9)
+    assert fit.pose_means_mps2.shape == (9, 3) and fit.residual_rms_mps2 < 1e-8
+    # the same through explicit windows
+    windows = imucal.still_windows(mask)
+    assert len(windows) == 9 and windows[0] == (0, 49)
+    again = imucal.accelerometer_calibration(readings, windows=windows)
+    np.testing.assert_allclose(again.offset_mps2, offset, atol=1e-8)
+
+
+def test_six_position_take_recovers_the_parts_constants():
+    # oracle: the part's own draws (Adxl345.zero_g_offset_mps2, sensitivity_gain; Lpr530al.bias_rad_s)
+    offsets, gains, zeros = [], [], []
+    for seed in range(4):
+        take = imucal.simulate_six_position(seed=seed)
+        assert take.still_mask.sum() > 6 * 300 and len(imucal.still_windows(take.still_mask)) == 6
+        calibration = imucal.calibrate_take(take)
+        assert np.abs(take.true_offset_mps2).max() > 0.05  # something to find
+        offsets.append(calibration.accelerometer_offset_mps2 - take.true_offset_mps2)
+        gains.append(calibration.accelerometer_gain - take.true_gain)
+        zeros.append(calibration.gyroscope_zero_rad_s - take.true_gyroscope_zero_rad_s)
+    # 400 samples a pose at 0.75-1.1 LSB (29-42 mm/s²) noise: the means carry ~2 mm/s²; stated bounds
+    assert np.abs(offsets).max() < 0.01  # m/s², against offsets of 0.1-1 m/s²
+    assert np.abs(gains).max() < 1e-3  # against sensitivity errors of ~1 %
+    # gyroscope: 0.97 deg/s ADC steps, 0.41 deg/s noise dithering them, 0.01 deg/s/sqrt(s) drift
+    assert np.degrees(np.abs(zeros)).max() < 0.2  # deg/s, against biases of ~3 deg/s
+
+
+def test_six_position_uses_a_given_part_and_its_noise_model():
+    part = Adxl345(Adxl345Params(), np.random.default_rng(99))
+    take = imucal.simulate_six_position(part, seed=1)
+    np.testing.assert_array_equal(take.true_offset_mps2, part.zero_g_offset_mps2)
+    # the readings are the part's quantised counts at the nominal scale
+    np.testing.assert_allclose(take.accelerometer_mps2, take.accelerometer_counts * NodeScales().accelerometer_scale)
+    still = take.accelerometer_mps2[take.still_mask]
+    assert np.ptp(still[:300], axis=0).max() > 0.0  # noise is on
+    # a perfect part reads |a| = g (within quantisation) with nothing to correct
+    perfect = imucal.simulate_six_position(Adxl345Params.perfect(), seed=2)
+    fit = imucal.calibrate_take(perfect)
+    assert np.abs(fit.accelerometer_offset_mps2).max() < 0.02 and np.abs(fit.accelerometer_gain - 1).max() < 2e-3
+
+
+def test_two_poses_are_refused_naming_the_missing_axes():
+    readings, mask = _synthetic(np.zeros(3), np.ones(3), [[0, 0, -1], [0, 0, 1]])
+    with pytest.raises(imucal.PoseCoverageError, match=r"\+x, -x, \+y, -y never saw ±g") as caught:
+        imucal.accelerometer_calibration(readings, still_mask=mask)
+    assert caught.value.missing == ("+x", "-x", "+y", "-y")
+    assert isinstance(caught.value, InputError)
+    # five of the six: only the one left out is named
+    readings, mask = _synthetic(np.zeros(3), np.ones(3), imucal.SIX_POSITION_FORCE_DIRECTIONS[:5])
+    with pytest.raises(imucal.PoseCoverageError, match=r"poses, but -y never saw"):
+        imucal.accelerometer_calibration(readings, still_mask=mask)
+    # the six covering poses pass
+    readings, mask = _synthetic(np.zeros(3), np.ones(3), imucal.SIX_POSITION_FORCE_DIRECTIONS)
+    imucal.accelerometer_calibration(readings, still_mask=mask)
+    with pytest.raises(ConfigError, match="exactly one of still_mask or windows"):
+        imucal.accelerometer_calibration(readings)
+    with pytest.raises(InputError, match="shape"):
+        imucal.accelerometer_calibration(readings[:, :2], still_mask=mask)
+
+
+def test_calibrated_still_node_reads_g():
+    take = imucal.simulate_six_position(seed=7)
+    calibration = imucal.calibrate_take(take)
+    # a fresh still recording of the same part, in an orientation not among the six poses
+    part = Adxl345(Adxl345Params(), np.random.default_rng(1))
+    part.zero_g_offset_mps2 = take.true_offset_mps2.copy()
+    part.sensitivity_gain = take.true_gain.copy()
+    direction = np.array([0.48, -0.6, -0.64])
+    direction /= np.linalg.norm(direction)
+    time = np.arange(500) / 100.0
+    counts = part.measure(time, np.tile(direction * G, (500, 1))).counts
+    raw = counts * NodeScales().accelerometer_scale
+    corrected = calibration.apply_accelerometer(raw)
+    raw_error = abs(np.linalg.norm(raw.mean(axis=0)) - G)
+    error = abs(np.linalg.norm(corrected.mean(axis=0)) - G)
+    assert raw_error > 0.1 and error < 0.01, (raw_error, error)  # m/s²
+    assert np.sqrt(np.mean((np.linalg.norm(corrected, axis=1) - G) ** 2)) < 0.06  # the noise, ~1 LSB
+
+
+def test_gyroscope_zero_and_node_scales():
+    rng = np.random.default_rng(3)
+    rates = rng.normal(0.0, 0.01, (400, 3)) + np.array([0.05, -0.02, 0.03])
+    mask = np.ones(400, dtype=bool)
+    mask[:50] = False
+    rates[:50] += 1.0  # moving: must be ignored
+    zero = imucal.gyroscope_zero(rates, mask)
+    np.testing.assert_allclose(zero.zero_rate_rad_s, [0.05, -0.02, 0.03], atol=3e-3)
+    assert zero.samples == 350
+    with pytest.raises(InputError, match="still samples"):
+        imucal.gyroscope_zero(rates, np.zeros(400, dtype=bool))
+    calibration = imucal.NodeCalibration(np.zeros(3), np.ones(3), zero.zero_rate_rad_s)
+    scales = calibration.node_scales()
+    base = NodeScales()
+    # (count - zero') * scale = (count - zero) * scale - zero_rate
+    expected = np.asarray(base.gyroscope_zero) + zero.zero_rate_rad_s / np.asarray(base.gyroscope_scale)
+    np.testing.assert_allclose(scales.gyroscope_zero, expected)
+
+
+def test_calibrations_save_and_load(tmp_path):
+    calibration = imucal.calibrate_take(imucal.simulate_six_position(seed=4))
+    path = tmp_path / "imu.json"
+    imucal.save_calibrations(path, {0x10: calibration, 0x13: imucal.NodeCalibration.identity()})
+    loaded = imucal.load_calibrations(path)
+    assert sorted(loaded) == [0x10, 0x13]
+    np.testing.assert_array_equal(loaded[0x10].accelerometer_offset_mps2, calibration.accelerometer_offset_mps2)
+    np.testing.assert_array_equal(loaded[0x10].gyroscope_zero_rad_s, calibration.gyroscope_zero_rad_s)
+    assert math.isnan(loaded[0x13].accelerometer_residual_mps2)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": imucal.FORMAT, "version": 1, "nodes": {"0x10": {"accelerometer_gain": [1]}}}))
+    with pytest.raises(InputError, match=r"bad\.json: node 0x10: missing field 'accelerometer_offset_mps2'"):
+        imucal.load_calibrations(bad)
+    bad.write_text("{")
+    with pytest.raises(InputError, match=r"bad\.json: not JSON"):
+        imucal.load_calibrations(bad)
+
+
+def test_calibrated_fusion_path_is_closer_to_the_truth():
+    motion = thesis_test(1, SKELETON, subject_seed=SUBJECT.seed, duration=6.0, rate=250.0,
+                         rng=np.random.default_rng(8))
+    garment = VirtualGarment(SKELETON, None, GarmentParams(packet_version=3, optical_enabled=False), seed=3)
+    run = garment.run(motion)
+    calibrations = imucal.calibrate_garment(garment, seed=3)
+    assert sorted(calibrations) == sorted(run.node_ids)
+    errors = []
+    for calibration in (None, calibrations):
+        nodes = acc.node_orientations_from_run(run, method="fusion", sensor_calibration=calibration)
+        order = [run.node_names.index(name) for name in nodes.names]
+        truth = run.truth.node_orientation[:, order][: nodes.quaternions.shape[0]]
+        late = slice(nodes.quaternions.shape[0] // 2, None)
+        error = quat.angle_between(nodes.quaternions[late].reshape(-1, 4), truth[late].reshape(-1, 4), degrees=True)
+        errors.append(float(np.mean(error)))
+    # oracle: the simulator's true node orientations (measured: 9.8 deg uncalibrated, 5.4 deg calibrated)
+    assert errors[1] < errors[0] - 2.0, errors
+    with pytest.raises(ConfigError, match=r"no calibration for node 0x"):
+        acc.node_orientations_from_run(run, method="fusion", sensor_calibration={})
+
+
+def test_run_study_with_six_position_calibration():
+    kwargs = dict(subjects=1, tests=(1,), duration_s=4.0, method="fusion", params=GarmentParams(packet_version=3),
+                  byte_path="python")
+    plain = acc.run_study(**kwargs)
+    calibrated = acc.run_study(**kwargs, sensor_calibration="six-position")
+    assert calibrated.settings["sensor_calibration"] == "six-position" and "sensor_calibration" not in plain.settings
+    # oracle: the optical capture (measured on this test: segments 8.0 -> 6.3 deg, markers 41 -> 29 mm)
+    assert np.nanmean(calibrated.segment_mean_deg) < np.nanmean(plain.segment_mean_deg) - 0.5
+    assert np.nanmean(calibrated.marker_mean_mm) < np.nanmean(plain.marker_mean_mm) - 5.0
+
+
+def test_run_study_refuses_an_unknown_calibration():
+    with pytest.raises(ConfigError, match="sensor_calibration"):
+        acc.run_study(1, (1,), duration_s=1.0, sensor_calibration="eleven-position")
+
+
+def test_cli_prints_fit_against_truth(tmp_path, capsys):
+    parser = argparse.ArgumentParser()
+    imucal.add_arguments(parser)
+    out = tmp_path / "cal.json"
+    assert imucal.run(parser.parse_args(["--seed", "5", "--json", "--out", str(out)])) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert np.abs(result["error"]["accelerometer_offset_mps2"]).max() < 0.01
+    assert 0x10 in imucal.load_calibrations(out)
