@@ -46,6 +46,7 @@ import numpy as np
 
 from loomcap import accuracy
 from loomcap.errors import ConfigError, InputError, LoomcapError
+from loomcap.progress import reporter
 
 __all__ = [
     "SOURCES",
@@ -342,23 +343,13 @@ def run_ablation(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range
     studies = ([] if baseline is not None else ["baseline"]) + list(chosen)
     per_study = len(subject_list) * len(test_numbers)
     total = per_study * len(studies)
-    bar = None
-    report: Callable[[int, int, str], Any] | None = None
-    if progress is True:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, unit="test", desc="ablation", file=sys.stderr)
-        report = lambda done, total_, label: (bar.set_postfix_str(label), bar.update(1))  # noqa: E731
-    elif callable(progress):
-        report = progress
     variants: dict[str, accuracy.StudyResult] = {}
-    try:
+    with reporter(progress, total, unit="test", description="ablation") as report:
         for number, name in enumerate(studies):
             offset = number * per_study
 
             def step(done: int, _total: int, label: str, offset: int = offset, name: str = name) -> None:
-                if report is not None:
-                    report(offset + done, total, f"{name}: {label}")
+                report(offset + done, total, f"{name}: {label}")
 
             variant = base_params if name == "baseline" else variant_params(name, base_params)
             study = accuracy.run_study(subject_list, test_numbers, seed=seed, params=variant,
@@ -367,9 +358,6 @@ def run_ablation(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range
                 baseline = study
             else:
                 variants[name] = study
-    finally:
-        if bar is not None:
-            bar.close()
     assert baseline is not None
     return AblationResult(baseline=baseline, variants=variants)
 

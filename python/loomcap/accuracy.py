@@ -53,6 +53,7 @@ from loomcap import thesis_tables
 from loomcap.errors import ConfigError, InputError, LoomcapError
 from loomcap.orientation import fusion as fusion_method
 from loomcap.orientation import thesis as thesis_method
+from loomcap.progress import reporter
 
 __all__ = [
     "MARKERS",
@@ -1984,18 +1985,9 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
         raise ConfigError(f"sensor_calibration: expected None or one of "
                           f"{', '.join(c for c in SENSOR_CALIBRATIONS if c)}, got {sensor_calibration!r}")
     total = len(chosen) * len(test_numbers)
-    bar = None
-    report: Callable[[int, int, str], Any] | None = None
-    if progress is True:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, unit="test", desc="accuracy study", file=sys.stderr)
-        report = lambda done, total_, label: (bar.set_postfix_str(label), bar.update(1))  # noqa: E731
-    elif callable(progress):
-        report = progress
     rows = []
     done = 0
-    try:
+    with reporter(progress, total, unit="test", description="accuracy study") as report:
         for subject in chosen:
             skeleton = subject.skeleton()
             if layout is None or isinstance(layout, str):
@@ -2021,12 +2013,8 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
                                               byte_path=byte_path, method=method,
                                               sensor_calibration=calibrations))
                 done += 1
-                if report is not None:
-                    report(done, total, f"{subject.name} test {test}")
+                report(done, total, f"{subject.name} test {test}")
             rows.append(row)
-    finally:
-        if bar is not None:
-            bar.close()
     settings = {"seed": int(seed), "duration_s": float(duration_s), "rate_hz": float(rate_hz),
                 "byte_path": byte_path, "method": method,
                 "analysis": analysis.to_dict(), "garment": garment_params.as_dict()}

@@ -53,7 +53,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -64,6 +63,7 @@ from scipy.spatial.transform import Rotation
 
 from loomcap import onbody
 from loomcap.errors import ConfigError, InputError, LoomcapError
+from loomcap.progress import reporter
 
 __all__ = [
     "STATIC_POSES",
@@ -1226,21 +1226,12 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
     variability = HumanVariability()
     steps = tuple(DEFAULT_CALIBRATION if calibration_steps is None else calibration_steps)
     total = len(chosen) * (len(test_numbers) + 1)
-    bar = None
-    report: Callable[[int, int, str], Any] | None = None
-    if progress is True:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, unit="recording", desc="calibrated study", file=sys.stderr)
-        report = lambda done, total_, label: (bar.set_postfix_str(label), bar.update(1))  # noqa: E731
-    elif callable(progress):
-        report = progress
     rows: dict[str, list[list[Any]]] = {name: [] for name in VARIANTS}
     truth_rows: dict[str, list[list[np.ndarray]]] = {name: [] for name in VARIANTS}
     calibrations = []
     names: tuple[str, ...] = ()
     done = 0
-    try:
+    with reporter(progress, total, unit="recording", description="calibrated study") as report:
         for subject in chosen:
             skeleton = subject.skeleton()
             garment_seed = int(np.random.SeedSequence([seed, subject.seed]).generate_state(1)[0])
@@ -1261,8 +1252,7 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
                                                source=source)
             calibrations.append(variants["functional"])
             done += 1
-            if report is not None:
-                report(done, total, f"{subject.name} calibration")
+            report(done, total, f"{subject.name} calibration")
             for name in VARIANTS:
                 rows[name].append([])
                 truth_rows[name].append([])
@@ -1289,11 +1279,7 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
                                                                 params=analysis, keep_series=False))
                     truth_rows[name][-1].append(_truth_error(segments.quaternions, truth, skip))
                 done += 1
-                if report is not None:
-                    report(done, total, f"{subject.name} test {test}")
-    finally:
-        if bar is not None:
-            bar.close()
+                report(done, total, f"{subject.name} test {test}")
     settings = {"seed": int(seed), "duration_s": float(duration_s), "rate_hz": float(rate_hz),
                 "calibration_steps": list(steps), "calibration_trial": int(calibration_trial), "gravity": gravity,
                 "analysis": analysis.to_dict(), "garment": garment_params.as_dict()}

@@ -60,6 +60,7 @@ from loomcap import accuracy, compare, thesis_tables
 from loomcap.errors import ConfigError, DecodeError, InputError
 from loomcap.files import atomic_open, atomic_path
 from loomcap.optical import MarkerData
+from loomcap.progress import reporter
 
 __all__ = ["KINDS", "FIGURES", "REFERENCE_TEST", "SEGMENT_TEST", "MARKER_TEST", "BEND_TESTS", "ABLATION_FIGURE",
            "summary_rows", "format_summary", "thesis_table_number", "figure_choices", "trim_series",
@@ -578,16 +579,10 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
                 raise InputError(f"{root / 'manifest.json'}: {subject} has no test {test} (the report needs every "
                                  "subject to have every test)")
     total = len(subjects) * len(test_numbers)
-    bar = None
-    report_progress = progress if callable(progress) else None
-    if progress is True:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, unit="test", desc=f"analyse recordings ({method})", file=sys.stderr)
     rows = []
     durations = set()
     done = 0
-    try:
+    with reporter(progress, total, unit="test", description=f"analyse recordings ({method})") as report_progress:
         for subject in subjects:
             row = []
             for test in test_numbers:
@@ -611,15 +606,8 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
                 row.append(accuracy.analyse_test(orientations, optical, mapping, params=params,
                                                  keep_series=keep_series))
                 done += 1
-                if bar is not None:
-                    bar.set_postfix_str(f"{subject} test {test}")
-                    bar.update(1)
-                if report_progress is not None:
-                    report_progress(done, total, f"{subject} test {test}")
+                report_progress(done, total, f"{subject} test {test}")
             rows.append(row)
-    finally:
-        if bar is not None:
-            bar.close()
     duration = durations.pop() if len(durations) == 1 else None
     # loomcap simulate writes the garment packetiser's bytes: run_study's byte_path "python"
     settings = {"seed": manifest.get("seed"), "duration_s": duration, "byte_path": "python", "method": method,
