@@ -40,3 +40,25 @@ def crc16_ccitt_false(data: bytes) -> int:
         for _ in range(8):
             crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
     return crc
+
+
+def hub_dir() -> Path | None:
+    """The directory holding the built hub programs ``tty_relay`` and
+    ``motion_capture``: ``$LOOMCAP_HUB_BIN`` when set (as ``make test`` does),
+    else the first build directory of the repository that has them; None when
+    neither has them (the tests that need them skip)."""
+    import os
+
+    from loomcap import hubrun
+
+    root = Path(__file__).resolve().parents[2]
+    given = os.environ.get("LOOMCAP_HUB_BIN")
+    if given:
+        return hubrun.find_hub_bin(given)
+    here = Path.cwd()
+    try:
+        os.chdir(root)
+        found = hubrun.find_hub_bin()
+        return None if found is None else (root / found).resolve()
+    finally:
+        os.chdir(here)

@@ -26,6 +26,7 @@ from loomcap.garment import GarmentParams, VirtualGarment
 from loomcap.joints import joint_angles
 from loomcap.layout import load_layout
 from loomcap.recording import write_recording
+from reference import hub_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT.parent / "shared" / "data" / "mocap"
@@ -494,26 +495,11 @@ def test_load_body_rejects_bad_input(tmp_path):
         export.load_body(junk, method="magic")
 
 
-def _hub_dir():
-    import os
-
-    from loomcap import hubrun
-
-    given = os.environ.get("LOOMCAP_HUB_BIN")
-    if given:
-        return hubrun.find_hub_bin(given)
-    here = Path.cwd()
-    try:
-        os.chdir(ROOT)
-        found = hubrun.find_hub_bin()
-        return None if found is None else (ROOT / found).resolve()
-    finally:
-        os.chdir(here)
 
 
 @needs_cmu
 def test_full_body_through_the_hub_matches_the_python_decoder(tmp_path, capsys):
-    hub = _hub_dir()
+    hub = hub_dir()
     if hub is None:
         pytest.skip("hub binaries tty_relay and motion_capture not built (make c-build, or set LOOMCAP_HUB_BIN)")
     out = tmp_path / "sim"

@@ -23,24 +23,9 @@ import numpy as np
 import pytest
 
 from loomcap import faults, hubrun, offbody, onbody, rawlog
+from reference import hub_dir
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _hub_dir() -> Path | None:
-    given = os.environ.get("LOOMCAP_HUB_BIN")
-    if given:
-        return hubrun.find_hub_bin(given)
-    here = Path.cwd()
-    try:
-        os.chdir(ROOT)
-        found = hubrun.find_hub_bin()
-        return None if found is None else (ROOT / found).resolve()
-    finally:
-        os.chdir(here)
-
-
-HUB_DIR = _hub_dir()
+HUB_DIR = hub_dir()
 pytestmark = pytest.mark.skipif(HUB_DIR is None, reason="hub binaries tty_relay and motion_capture not built "
                                                         "(make c-build, or set LOOMCAP_HUB_BIN)")
 RATE = 50.0  # the upper-body shirt's sync rate, Hz

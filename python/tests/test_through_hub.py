@@ -10,7 +10,6 @@ found in ``$LOOMCAP_HUB_BIN``, else ``build/c/hub`` or the newest
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -18,24 +17,9 @@ import pytest
 
 from loomcap import hubrun, offbody, onbody, orientation, rawlog
 from loomcap.decode import node_tracks
+from reference import hub_dir
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _hub_dir() -> Path | None:
-    given = os.environ.get("LOOMCAP_HUB_BIN")
-    if given:
-        return hubrun.find_hub_bin(given)
-    here = Path.cwd()
-    try:
-        os.chdir(ROOT)
-        found = hubrun.find_hub_bin()
-        return None if found is None else (ROOT / found).resolve()
-    finally:
-        os.chdir(here)
-
-
-HUB_DIR = _hub_dir()
+HUB_DIR = hub_dir()
 pytestmark = pytest.mark.skipif(HUB_DIR is None, reason="hub binaries tty_relay and motion_capture not built "
                                                         "(make c-build, or set LOOMCAP_HUB_BIN)")
 
