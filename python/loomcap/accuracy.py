@@ -1853,6 +1853,37 @@ def _subjects(subjects: int | Sequence[Any]) -> tuple[Any, ...]:
     return tuple(out)
 
 
+def study_arguments(subjects: int | Sequence[Any], tests: Iterable[int],
+                    params: Any) -> tuple[tuple[Any, ...], tuple[int, ...], Any]:
+    """The checked arguments every study on the virtual garment shares.
+
+    Parameters
+    ----------
+    subjects : int or sequence
+        The first n default subjects, or Subjects / names ("SubjectA" or "A").
+    tests : iterable of int
+        Test numbers, 1..8 (Table 5.1).
+    params : loomcap.garment.GarmentParams or None
+        The garment (None: ``GarmentParams()``); its optical capture must be on.
+
+    Returns
+    -------
+    (subjects, tests, params) : tuple of Subject, tuple of int, GarmentParams
+    """
+    from loomcap.garment import GarmentParams
+
+    chosen = _subjects(subjects)
+    test_numbers = tuple(int(t) for t in tests)
+    if not test_numbers or any(t not in range(1, 9) for t in test_numbers):
+        raise ConfigError(f"tests: expected test numbers 1..8, got {test_numbers!r}")
+    garment_params = GarmentParams() if params is None else params
+    if not isinstance(garment_params, GarmentParams):
+        raise ConfigError(f"params: expected GarmentParams, got {type(garment_params).__name__}")
+    if not garment_params.optical_enabled:
+        raise ConfigError("params: the study needs the optical capture (GarmentParams.optical_enabled=True)")
+    return chosen, test_numbers, garment_params
+
+
 #: How :func:`run_study` turns a recording's node samples into bridge bytes.
 BYTE_PATHS = ("python", "firmware")
 
@@ -1962,19 +1993,11 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
     -------
     StudyResult
     """
-    from loomcap.garment import GarmentParams, VirtualGarment
+    from loomcap.garment import VirtualGarment
     from loomcap.layout import GarmentLayout, load_layout
     from loomcap.motion import HumanVariability, thesis_test
 
-    chosen = _subjects(subjects)
-    test_numbers = tuple(int(t) for t in tests)
-    if not test_numbers or any(t not in range(1, 9) for t in test_numbers):
-        raise ConfigError(f"tests: expected test numbers 1..8, got {test_numbers!r}")
-    garment_params = GarmentParams() if params is None else params
-    if not isinstance(garment_params, GarmentParams):
-        raise ConfigError(f"params: expected GarmentParams, got {type(garment_params).__name__}")
-    if not garment_params.optical_enabled:
-        raise ConfigError("params: the study needs the optical capture (GarmentParams.optical_enabled=True)")
+    chosen, test_numbers, garment_params = study_arguments(subjects, tests, params)
     analysis = AnalysisParams() if analysis is None else analysis
     variability = HumanVariability() if variability is None else variability
     if byte_path not in BYTE_PATHS:

@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from loomcap import onbody
+from loomcap import accuracy, onbody
 from loomcap.errors import ConfigError, InputError, LoomcapError
 from loomcap.progress import reporter
 
@@ -1141,41 +1141,6 @@ def _truth_error(estimate: np.ndarray, truth: np.ndarray, skip: int) -> np.ndarr
     return np.degrees(np.nanmean(angle, axis=0))
 
 
-def _subjects(subjects: int | Sequence[Any]) -> tuple[Any, ...]:
-    """The first n default subjects, or Subjects / names ("SubjectA" or "A")."""
-    from loomcap.motion import Subject, default_subjects
-
-    defaults = default_subjects()
-    if isinstance(subjects, (int, np.integer)) and not isinstance(subjects, bool):
-        if not 1 <= int(subjects) <= len(defaults):
-            raise ConfigError(f"subjects: expected 1..{len(defaults)} default subjects, got {subjects!r}")
-        return defaults[: int(subjects)]
-    out = []
-    for s in subjects:
-        match = [s] if isinstance(s, Subject) else [d for d in defaults if s in (d.name, d.name[len("Subject"):])]
-        if not match:
-            raise ConfigError(f"subjects: unknown subject {s!r} (defaults: {', '.join(d.name for d in defaults)})")
-        out.append(match[0])
-    if not out:
-        raise ConfigError("subjects: no subject")
-    return tuple(out)
-
-
-def _parse_tests(text: str) -> list[int]:
-    """"1,3-5" → [1, 3, 4, 5]."""
-    out: list[int] = []
-    for part in text.split(","):
-        try:
-            if "-" in part:
-                a, b = (int(x) for x in part.split("-", 1))
-                out.extend(range(a, b + 1))
-            else:
-                out.append(int(part))
-        except ValueError:
-            raise ConfigError(f"--tests: {part.strip()!r} is not a test number or range") from None
-    return out
-
-
 def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1, 9), *, seed: int = 2011,
                      params: Any = None, analysis: Any = None, duration_s: float = 20.0, rate_hz: float = 1000.0,
                      calibration_steps: Sequence[str] | None = None, calibration_trial: int = 100,
@@ -1211,17 +1176,10 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
     -------
     CalibratedStudy
     """
-    from loomcap import accuracy
-    from loomcap.garment import GarmentParams, VirtualGarment
+    from loomcap.garment import VirtualGarment
     from loomcap.motion import DEFAULT_CALIBRATION, HumanVariability, calibration_sequence, thesis_test
 
-    chosen = _subjects(subjects)
-    test_numbers = tuple(int(t) for t in tests)
-    if not test_numbers or any(t not in range(1, 9) for t in test_numbers):
-        raise ConfigError(f"tests: expected test numbers 1..8, got {test_numbers!r}")
-    garment_params = GarmentParams() if params is None else params
-    if not isinstance(garment_params, GarmentParams) or not garment_params.optical_enabled:
-        raise ConfigError("params: expected GarmentParams with the optical capture enabled")
+    chosen, test_numbers, garment_params = accuracy.study_arguments(subjects, tests, params)
     analysis = accuracy.AnalysisParams() if analysis is None else analysis
     variability = HumanVariability()
     steps = tuple(DEFAULT_CALIBRATION if calibration_steps is None else calibration_steps)
@@ -1310,7 +1268,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the calibrated study and print the table of every variant."""
     from loomcap.files import atomic_open
 
-    study = calibrated_study(args.subjects, _parse_tests(args.tests), seed=args.seed, duration_s=args.duration,
+    study = calibrated_study(args.subjects, accuracy._parse_tests(args.tests), seed=args.seed, duration_s=args.duration,
                              progress=not args.no_progress)
     if args.save:
         folder = Path(args.save)

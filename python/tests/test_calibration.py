@@ -334,8 +334,8 @@ def test_cli_calibrate_json_and_saved_calibrations(tmp_path, capsys):
     assert set(cal.VARIANTS) <= set(summary) and summary["thesis"]["tests_used"] + 0 >= 0
     loaded = cal.SegmentCalibration.load(tmp_path / "cal" / "SubjectA.json")
     assert "forearm_left" in loaded.names and loaded.poses == ("n_pose",)
-    with pytest.raises(LoomcapError, match="--tests"):
-        cal._parse_tests("1,x")
+    assert cli.main(["calibrate", "--tests", "1,x", "--no-progress"]) == 2
+    assert "--tests: 'x' is not a test number" in capsys.readouterr().err
 
 
 def test_facing_direction_comes_from_the_torso(ideal_take):
