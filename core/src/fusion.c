@@ -234,6 +234,18 @@ static void lc_fusion_incline(const lc_fusion_gains *g, lc_fusion_state *s, cons
     }
 }
 
+/* Restarts the heading correction as a running mean with no disturbance,
+ * allowance or drift tracked: a new reference field or a steady new heading. */
+static void lc_fusion_restart_heading(lc_fusion_state *s)
+{
+    s->magnetometer_samples = 0;
+    s->heading_disturbance = 0;
+    s->heading_reject_duration_s = 0.0;
+    s->heading_candidate_duration_s = 0.0;
+    s->heading_allowance_rad = 0.0;
+    s->heading_rate_rad_s = 0.0;
+}
+
 /* Heading check of a sample that passed norm and dip: 1 to use it. error is
  * the innovation target - heading correction, rad. A heading that departs
  * from the gyroscope-propagated one by more than heading_tolerance_rad plus
@@ -274,12 +286,7 @@ static int lc_fusion_heading_check(const lc_fusion_params *p, const lc_fusion_ga
     if (s->heading_candidate_duration_s < p->heading_new_field_time_s) return 0;
     /* A steady new heading: taken at once (the correction restarts as a
      * running mean), as a new norm and dip reference is. */
-    s->heading_disturbance = 0;
-    s->heading_reject_duration_s = 0.0;
-    s->heading_candidate_duration_s = 0.0;
-    s->heading_allowance_rad = 0.0;
-    s->heading_rate_rad_s = 0.0;
-    s->magnetometer_samples = 0;
+    lc_fusion_restart_heading(s);
     return 1;
 }
 
@@ -363,13 +370,8 @@ static double lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains
          * correction restarts as a running mean. */
         s->magnetic_norm_uT = s->candidate_norm_uT;
         s->magnetic_dip_rad = s->candidate_dip_rad;
-        s->magnetometer_samples = 0;
         s->candidate_duration_s = 0.0;
-        s->heading_reject_duration_s = 0.0;
-        s->heading_candidate_duration_s = 0.0;
-        s->heading_allowance_rad = 0.0;
-        s->heading_rate_rad_s = 0.0;
-        s->heading_disturbance = 0;
+        lc_fusion_restart_heading(s);
     }
     return 0.0;
 }
