@@ -31,6 +31,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from loomcap import quaternion as quat
 from loomcap.body import PARENT_INDEX, SEGMENT_INDEX, SEGMENT_NAMES, Skeleton
 from loomcap.errors import ConfigError, InputError
 
@@ -126,16 +127,6 @@ def _orientations(value: Any, name: str = "orientations") -> np.ndarray:
     return q
 
 
-def _matrices(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4); NaN passes."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=-2)
-
-
 def relative_rotation(proximal: Any, distal: Any, *, mirror: bool = False) -> np.ndarray:
     """The distal segment's rotation relative to the proximal one, in ISB axes.
 
@@ -156,7 +147,7 @@ def relative_rotation(proximal: Any, distal: Any, *, mirror: bool = False) -> np
     """
     p = np.asarray(proximal, dtype=float)
     d = np.asarray(distal, dtype=float)
-    r = np.swapaxes(_matrices(p), -1, -2) @ _matrices(d)
+    r = np.swapaxes(quat.to_matrix(p), -1, -2) @ quat.to_matrix(d)
     if mirror:
         m = np.diag([1.0, -1.0, 1.0])
         r = m @ r @ m
@@ -337,7 +328,7 @@ def virtual_markers(skeleton: Skeleton, orientations: Any, root_position: Any = 
     unknown = [m for m in names if m not in skeleton.landmarks]
     if unknown:
         raise ConfigError(f"markers: unknown landmark {unknown[0]!r}")
-    m = _matrices(q)  # (T, S, 3, 3)
+    m = quat.to_matrix(q)  # (T, S, 3, 3)
     origin = np.empty((t, len(SEGMENT_NAMES), 3))
     origin[:, 0] = root
     for s in range(1, len(SEGMENT_NAMES)):

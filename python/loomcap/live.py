@@ -487,7 +487,7 @@ class BodyModel:
             ``nodes`` (N, 3) node positions (layout order), m in W.
         """
         q_w = self.segment_orientations(node_q)
-        rotation = _qmatrix(q_w)
+        rotation = quat.to_matrix(q_w)
         origin = np.empty((len(self.segment_names), 3))
         origin[0] = self._root
         for level in self._levels[1:]:
@@ -509,16 +509,6 @@ def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _qconj(q: np.ndarray) -> np.ndarray:
     return np.asarray(q, dtype=np.float64) * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def _qmatrix(q: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices of (..., 4) unit quaternions: ``v_B = R v_A`` for ``q_A→B``."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=-2)
 
 
 class Calibration:

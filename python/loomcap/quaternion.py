@@ -29,6 +29,7 @@ __all__ = [
     "conjugate",
     "normalize",
     "rotate",
+    "to_matrix",
     "angle_between",
     "from_heading_pitch_roll",
     "to_heading_pitch_roll",
@@ -180,6 +181,35 @@ def rotate(q, vectors) -> np.ndarray:
     t = 2.0 * np.cross(u, v2)
     out = v2 + w * t + np.cross(u, t)
     return _result(out, single_q and single_v)
+
+
+def to_matrix(q) -> np.ndarray:
+    """Rotation matrices of unit quaternions: ``v_B = R v_A`` for ``q_A→B``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Unit quaternions (w, x, y, z), any leading shape; not normalised
+        (callers pass unit quaternions); an all-NaN row gives a NaN matrix.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 3, 3)
+
+    Examples
+    --------
+    >>> (to_matrix([np.sqrt(0.5), 0, 0, np.sqrt(0.5)]) @ [1.0, 0.0, 0.0]).round(12) + 0.0  # 90 deg about z
+    array([0., 1., 0.])
+    """
+    q = np.asarray(q, dtype=np.float64)
+    if q.ndim == 0 or q.shape[-1] != 4:
+        raise InputError(f"q: expected shape (..., 4) (w, x, y, z), got {q.shape}")
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
 
 
 def angle_between(a, b, *, degrees: bool = False) -> np.ndarray:

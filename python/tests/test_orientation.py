@@ -382,3 +382,15 @@ def test_bad_values_are_named():
 def test_empty_recording():
     out = orientation.thesis(np.zeros((0, 3)), np.zeros((0, 3)), rate=100)
     assert out.shape == (0, 4)
+
+
+def test_to_matrix_matches_scipy_for_any_leading_shape():
+    rotations = Rotation.random(24, random_state=7)
+    xyzw = rotations.as_quat()
+    q = np.column_stack([xyzw[:, 3], xyzw[:, :3]]).reshape(2, 3, 4, 4)
+    got = quaternion.to_matrix(q)
+    assert got.shape == (2, 3, 4, 3, 3)
+    np.testing.assert_allclose(got.reshape(24, 3, 3), rotations.as_matrix(), atol=1e-12)
+    assert np.isnan(quaternion.to_matrix(np.full(4, np.nan))).all()
+    with pytest.raises(InputError, match=r"\(\.\.\., 4\)"):
+        quaternion.to_matrix(np.zeros((5, 3)))
