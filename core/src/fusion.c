@@ -10,7 +10,7 @@
 
 /* Filter gains for one sample interval, computed once per dt. */
 typedef struct lc_fusion_gains {
-    double accelerometer;       /* inertial-frame specific force low-pass */
+    double inclination[4];      /* inertial-frame specific force low-pass: a11, a12, a21, a22 of its step */
     double magnetometer;        /* heading correction */
     double rest;                /* rest detector low-pass */
     double bias;                /* bias at rest */
@@ -27,10 +27,28 @@ static double lc_fusion_gain(double dt_s, double tau_s)
     return 1.0 - exp(-dt_s / tau_s);
 }
 
+/* The step over dt_s of a second-order Butterworth low-pass whose delay at
+ * DC is tau_s: H(s) = w^2 / (s^2 + sqrt(2) w s + w^2), w = sqrt(2) / tau_s
+ * rad/s (group delay at DC sqrt(2) / w), -40 dB per decade above w. State
+ * (y, v = dy/dt); for an input u held over the step (zero-order hold) the
+ * exact step is (y, v) - (u, 0) -> A (y - u, v) with A = exp(M dt),
+ * M = [0 1; -w^2 -sqrt(2) w]. Its eigenvalues -a +- i a, a = w / sqrt(2),
+ * give A = e^(-a dt) [cos(a dt) I + sin(a dt) (M + a I) / a], written into
+ * a[0..3] = a11, a12 (s), a21 (1/s), a22. */
+static void lc_fusion_butterworth_step(double tau_s, double dt_s, double a[4])
+{
+    double w = sqrt(2.0) / tau_s, alpha = w / sqrt(2.0);
+    double e = exp(-alpha * dt_s), c = cos(alpha * dt_s), s = sin(alpha * dt_s);
+    a[0] = e * (c + s);
+    a[1] = e * s / alpha;
+    a[2] = -e * s * w * w / alpha;
+    a[3] = e * (c - s);
+}
+
 static lc_fusion_gains lc_fusion_make_gains(const lc_fusion_params *p, double dt_s)
 {
     lc_fusion_gains g;
-    g.accelerometer = lc_fusion_gain(dt_s, 0.5 * p->tau_accelerometer_s);
+    lc_fusion_butterworth_step(p->tau_accelerometer_s, dt_s, g.inclination);
     g.magnetometer = lc_fusion_gain(dt_s, p->tau_magnetometer_s);
     g.rest = lc_fusion_gain(dt_s, p->rest_filter_tau_s);
     g.bias = lc_fusion_gain(dt_s, p->tau_bias_s);
@@ -183,6 +201,33 @@ static void lc_fusion_rest(const lc_fusion_params *p, const lc_fusion_gains *g, 
     }
 }
 
+/* One step of the specific force's low-pass on count channels: y the
+ * output, v its rate, u the input; n the samples filtered including this
+ * one. Over the first tau_accelerometer_s (settled samples) the output is
+ * the running mean of the input and v is 0; after that the Butterworth
+ * continues from there (from rest at the mean). Linear in the input, so the
+ * inclination's specific force and the tilt regressor, filtered by this
+ * same function, keep the relation the bias in motion relies on. */
+static void lc_fusion_inclination_lowpass(const lc_fusion_gains *g, uint64_t n, double *y, double *v,
+                                          const double *u, int count)
+{
+    if ((double)n <= g->accelerometer_settled) {
+        double k = 1.0 / (double)n;
+        for (int i = 0; i < count; i++) {
+            y[i] += k * (u[i] - y[i]);
+            v[i] = 0.0;
+        }
+        return;
+    }
+    const double *a = g->inclination;
+    for (int i = 0; i < count; i++) {
+        double d = y[i] - u[i];
+        double next = u[i] + a[0] * d + a[1] * v[i];
+        v[i] = a[2] * d + a[3] * v[i];
+        y[i] = next;
+    }
+}
+
 /* Low-pass filter of the specific force in I and the inclination correction
  * that takes it to up, (0, 0, -1) in NED. */
 static void lc_fusion_incline(const lc_fusion_gains *g, lc_fusion_state *s, const double f[3], const double rows[9],
@@ -191,22 +236,16 @@ static void lc_fusion_incline(const lc_fusion_gains *g, lc_fusion_state *s, cons
     lc_vec3 body = {f[0], f[1], f[2]};
     lc_vec3 inertial = lc_quat_rotate(s->strapdown, body);
     s->accelerometer_samples++;
-    /* Two first-order stages of tau/2 each: -40 dB per decade above the
-     * corner, so body acceleration is rejected more than by one stage. */
-    double k = lc_fusion_start_gain(g->accelerometer, s->accelerometer_samples);
+    /* A second-order Butterworth: -40 dB per decade above the corner, so
+     * body acceleration is rejected more than by one first-order stage. */
     const double in[3] = {inertial.x, inertial.y, inertial.z};
-    for (int i = 0; i < 3; i++) {
-        s->accelerometer_inertial_stage[i] += k * (in[i] - s->accelerometer_inertial_stage[i]);
-        s->accelerometer_inertial[i] += k * (s->accelerometer_inertial_stage[i] - s->accelerometer_inertial[i]);
-    }
-    /* The levelled x and y axes in sensor coordinates through the same two
-     * stages: the inclination correction is the drift rate low-pass filtered
+    lc_fusion_inclination_lowpass(g, s->accelerometer_samples, s->accelerometer_inertial,
+                                  s->accelerometer_inertial_rate, in, 3);
+    /* The levelled x and y axes in sensor coordinates through the same
+     * filter: the inclination correction is the drift rate low-pass filtered
      * so, and with a constant bias error that is this filtered matrix times
      * the bias error (the regressor of the bias estimate). */
-    for (int i = 0; i < 6; i++) {
-        s->tilt_regressor_stage[i] += k * (rows[i] - s->tilt_regressor_stage[i]);
-        s->tilt_regressor[i] += k * (s->tilt_regressor_stage[i] - s->tilt_regressor[i]);
-    }
+    lc_fusion_inclination_lowpass(g, s->accelerometer_samples, s->tilt_regressor, s->tilt_regressor_rate, rows, 6);
 
     lc_vec3 filtered = {s->accelerometer_inertial[0], s->accelerometer_inertial[1], s->accelerometer_inertial[2]};
     lc_vec3 v = lc_quat_rotate(s->inclination, filtered);
@@ -515,13 +554,16 @@ lc_status lc_fusion_batch(const lc_fusion_params *params, lc_fusion_state *state
 }
 
 /* The state of a filter running the other way in time at the same sample:
- * the gyroscope's rates, and so its bias and low-pass rate, change sign. */
+ * the gyroscope's rates, and so its bias and low-pass rate, change sign, as
+ * do the time derivatives in the inclination low-pass's state. */
 static void lc_fusion_reverse(lc_fusion_state *s)
 {
     for (int i = 0; i < 3; i++) {
         s->bias_rad_s[i] = -s->bias_rad_s[i];
         s->rest_gyroscope_lowpass[i] = -s->rest_gyroscope_lowpass[i];
+        s->accelerometer_inertial_rate[i] = -s->accelerometer_inertial_rate[i];
     }
+    for (int i = 0; i < 6; i++) s->tilt_regressor_rate[i] = -s->tilt_regressor_rate[i];
     s->heading_rate_rad_s = -s->heading_rate_rad_s;
 }
 

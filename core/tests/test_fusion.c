@@ -242,7 +242,7 @@ static void test_bias_is_learned_in_motion(void)
 {
     /* Never at rest; consistent readings; a constant bias of 0.5, -0.4,
      * 0.3 deg/s. The inclination and heading corrections learn it: within
-     * 0.1 deg/s per axis after 120 s (measured: 0.07, 0.06, 0.01 deg/s). */
+     * 0.1 deg/s per axis after 120 s (measured: 0.07, 0.05, 0.01 deg/s). */
     for (int use_mag = 1; use_mag >= 0; use_mag--) {
         lc_fusion_params p = lc_fusion_default_params();
         lc_fusion_state s;
@@ -262,6 +262,54 @@ static void test_bias_is_learned_in_motion(void)
         for (int i = 0; i < (use_mag ? 3 : 2); i++) CHECK_NEAR(s.bias_rad_s[i], bias[i], 0.1 * DEG);
         if (use_mag) CHECK(rotation_distance(q, truth) < 0.5 * DEG);
     }
+}
+
+/* The relation the bias in motion rests on (docs/fusion.md, design item 6):
+ * with a constant bias error db the inclination correction's rotation
+ * vector c (levelled frame, rad per sample) is dt LP(R_sensor->levelled)_xy
+ * db with sign -, LP the specific force's low-pass, and tilt_regressor is
+ * that filtered matrix. On the swaying sensor (it turns at 0.5 rad/s, above
+ * the low-pass's corner, so the filtered rows are attenuated and lag by
+ * tens of degrees) with the bias held at zero, c / dt must match
+ * -tilt_regressor db sample by sample; a regressor filtered differently
+ * from the specific force (another corner or order) breaks it. */
+static void test_tilt_correction_matches_its_regressor(void)
+{
+    lc_fusion_params p = lc_fusion_default_params();
+    lc_fusion_state s;
+    CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
+    const double bias[3] = {0.5 * DEG, -0.4 * DEG, 0.3 * DEG};
+    const double dt = 1.0 / RATE_HZ;
+    double w[3], f[3], m[3], residual2 = 0.0, signal2 = 0.0, attenuation = 0.0;
+    int n = 0;
+    lc_quat q, truth;
+    for (int k = 0; k <= (int)(60.0 * RATE_HZ); k++) {
+        swaying_sample(k, bias, &truth, w, f, m);
+        for (int i = 0; i < 3; i++) s.bias_rad_s[i] = 0.0; /* the error stays db */
+        lc_quat before = s.inclination;
+        CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, NULL, dt, &q), LC_OK);
+        CHECK_EQ_INT(s.at_rest, 0);
+        if (k < (int)(20.0 * RATE_HZ)) continue;
+        lc_quat r = lc_quat_multiply(s.inclination, lc_quat_conjugate(before));
+        if (r.w < 0.0) r = (lc_quat){-r.w, -r.x, -r.y, -r.z};
+        const double c[2] = {2.0 * r.x / r.w / dt, 2.0 * r.y / r.w / dt};
+        const double *R = s.tilt_regressor;
+        const double expected[2] = {-(R[0] * bias[0] + R[1] * bias[1] + R[2] * bias[2]),
+                                    -(R[3] * bias[0] + R[4] * bias[1] + R[5] * bias[2])};
+        for (int j = 0; j < 2; j++) {
+            residual2 += (c[j] - expected[j]) * (c[j] - expected[j]);
+            signal2 += expected[j] * expected[j];
+        }
+        attenuation += sqrt(R[0] * R[0] + R[1] * R[1] + R[2] * R[2]);
+        n++;
+    }
+    double relative = sqrt(residual2 / signal2);
+    /* Measured: 1.4 % residual (1.0 % with the former two first-order
+     * stages, filtered alike); 38 % with the specific force through the
+     * Butterworth and the regressor through the two stages. The filtered
+     * rows' mean norm is 0.64 (not 1: attenuated). */
+    CHECK(relative < 0.03);
+    CHECK(attenuation / n < 0.8);
 }
 
 /* The field of a world-fixed 20 uT east (NED y) disturbance added to m at truth. */
@@ -566,6 +614,7 @@ int main(int argc, char **argv)
     test_bias_is_learned_at_rest();
     test_magnetic_disturbance_is_rejected();
     test_bias_is_learned_in_motion();
+    test_tilt_correction_matches_its_regressor();
     test_horizontal_disturbance_is_bridged();
     test_unlearned_bias_keeps_a_clean_field();
     test_new_heading_is_accepted_after_heading_new_field_time();

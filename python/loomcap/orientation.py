@@ -478,7 +478,8 @@ def fusion(gyroscope, accelerometer, magnetometer=None, *, rate: float, params=N
     """The fusion filter over a recording (design: ``docs/fusion.md``).
 
     Gyroscope strapdown integration; inclination from the specific force
-    low-pass filtered in an inertial frame (rejects body acceleration);
+    low-pass filtered in an inertial frame (a second-order Butterworth with
+    a delay of ``tau_accelerometer_s`` at DC; rejects body acceleration);
     heading from the magnetometer's horizontal part, rejecting samples whose
     norm or dip departs from the learned reference or whose heading departs
     from the gyroscope's faster than drift allows; gyroscope bias learned

@@ -204,13 +204,23 @@ def test_bad_input_names_what_is_wrong():
 # Total RMSE (degrees) measured with the default settings, and the bound
 # asserted (about 15 % above; VQF 2.1.2's 9D batch gives 1.38, 1.75, 1.55).
 BROAD_BOUNDS = {
-    "02_undisturbed_slow_rotation_B": 1.39 * 1.15,
+    "02_undisturbed_slow_rotation_B": 1.40 * 1.15,
     "07_undisturbed_fast_rotation_B": 1.64 * 1.15,
-    "24_disturbed_tapping_A": 1.43 * 1.15,
+    "24_disturbed_tapping_A": 1.45 * 1.15,
+}
+
+# Inclination RMSE (degrees) of the 9D estimate on two trials with strong
+# body acceleration, measured with the Butterworth inclination low-pass
+# (0.300 and 0.369; VQF 2.1.2: 0.299, 0.370), and the bound asserted (15 %
+# above). The two first-order stages it replaced gave 0.459 and 0.517.
+BROAD_INCLINATION_BOUNDS = {
+    "10_undisturbed_slow_translation_A": 0.300 * 1.15,
+    "27_disturbed_phone_vibration_B": 0.369 * 1.15,
 }
 
 
-def _broad_total_rmse_deg(path: Path, offline: bool = False) -> float:
+def _broad_errors_deg(path: Path, offline: bool = False) -> tuple[float, float]:
+    """Total and inclination RMSE (degrees) of the 9D estimate over BROAD's ``movement``."""
     h5py = pytest.importorskip("h5py")
     with h5py.File(path, "r") as f:
         rate = float(f.attrs["sampling_rate"])
@@ -219,9 +229,18 @@ def _broad_total_rmse_deg(path: Path, offline: bool = False) -> float:
         movement = np.asarray(f["movement"][:], dtype=bool)
     q = orientation.estimate(gyr, acc, mag, rate=rate, method="fusion", frame="ENU", offline=offline)
     keep = movement & np.isfinite(opt).all(axis=1)
-    # BROAD's total error: the angle of q_imu ⊗ q_opt⁻¹.
-    error = (rotation(q[keep]) * rotation(opt[keep]).inv()).magnitude()
-    return float(np.degrees(np.sqrt(np.mean(error ** 2))))
+    # BROAD's errors of q_err = q_imu ⊗ q_opt⁻¹ (ENU, z up): total = its
+    # angle; inclination = the angle between the estimated and the true
+    # vertical (the sensor-frame z of ENU seen through both).
+    error = rotation(q[keep]) * rotation(opt[keep]).inv()
+    total = error.magnitude()
+    up = error.apply([0.0, 0.0, 1.0])
+    inclination = np.arccos(np.clip(up[:, 2], -1.0, 1.0))
+    return (float(np.degrees(np.sqrt(np.mean(total ** 2)))), float(np.degrees(np.sqrt(np.mean(inclination ** 2)))))
+
+
+def _broad_total_rmse_deg(path: Path, offline: bool = False) -> float:
+    return _broad_errors_deg(path, offline)[0]
 
 
 @pytest.mark.parametrize("trial", sorted(BROAD_BOUNDS))
@@ -233,8 +252,17 @@ def test_broad_total_rmse_within_measured_bound(trial):
     assert rmse < BROAD_BOUNDS[trial], f"{trial}: total RMSE {rmse:.3f} deg"
 
 
+@pytest.mark.parametrize("trial", sorted(BROAD_INCLINATION_BOUNDS))
+def test_broad_inclination_within_measured_bound(trial):
+    path = BROAD / f"{trial}.hdf5"
+    if not path.exists():
+        pytest.skip(f"BROAD trial {path} is not present (shared data not mounted)")
+    _, inclination = _broad_errors_deg(path)
+    assert inclination < BROAD_INCLINATION_BOUNDS[trial], f"{trial}: inclination RMSE {inclination:.3f} deg"
+
+
 def test_broad_offline_beats_causal():
-    # Measured: 07 causal 1.64, offline 1.43 degrees.
+    # Measured: 07 causal 1.64, offline 1.32 degrees.
     path = BROAD / "07_undisturbed_fast_rotation_B.hdf5"
     if not path.exists():
         pytest.skip(f"BROAD trial {path} is not present (shared data not mounted)")
@@ -288,13 +316,70 @@ def test_disturbance_scenario_is_what_it_says():
         orientation.disturbance_scenario(10.0, 5.0, rate=RATE, start_s=6.0)
 
 
+def test_inclination_lowpass_is_the_butterworth_of_tau_accelerometer():
+    # A still sensor (gyroscope 0: the inertial frame is the sensor frame)
+    # whose specific force leans along x by a(t): the estimate levels the
+    # low-pass specific force, so its vertical seen in sensor coordinates
+    # gives the filtered x component (z is -G, constant, filtered exactly).
+    # Oracle: scipy's analog second-order Butterworth of corner sqrt(2)/tau
+    # (delay at DC tau), discretised with a zero-order hold, started from
+    # rest at the running mean of the first tau seconds (the mean before).
+    signal = pytest.importorskip("scipy.signal")
+    rate = 285.7  # tau * rate = 857.1 samples of running mean
+    tau = orientation.FUSION_DEFAULTS["tau_accelerometer_s"]
+    n = int(20.0 * rate)
+    t = np.arange(n) / rate
+    lean = 0.8 * np.sin(2 * np.pi * 0.15 * t) + 0.5 * np.sin(2 * np.pi * 0.9 * t + 0.3)  # m/s²
+    acc = np.column_stack([lean, np.zeros(n), np.full(n, -G)])
+    q, diag = orientation.fusion(np.zeros((n, 3)), acc, rate=rate, diagnostics=True,
+                                 params={"bias_motion_accelerometer_m_s2": 1e-12})
+    assert not diag["bias_rad_s"].any()  # the strapdown stays the identity
+    vertical = rotation(q).inv().apply([0.0, 0.0, -1.0])  # the filtered specific force's direction, sensor frame
+    filtered = -G * vertical[:, 0] / vertical[:, 2]
+
+    b, a = signal.butter(2, np.sqrt(2.0) / tau, analog=True)
+    omega = np.array([1e-4, 2e-4])
+    _, response = signal.freqs(b, a, worN=omega)
+    delay = -np.diff(np.unwrap(np.angle(response)))[0] / np.diff(omega)[0]
+    assert delay == pytest.approx(tau, rel=1e-3)
+    ad, bd, cd, dd, _ = signal.cont2discrete(signal.tf2ss(b, a), 1.0 / rate, method="zoh")
+    start = int(tau * rate)
+    expected = np.empty(n)
+    expected[:start] = np.cumsum(lean[:start]) / np.arange(1, start + 1)
+    rest = np.linalg.solve(np.eye(2) - ad, bd[:, 0] * expected[start - 1])
+    _, y, _ = signal.dlsim((ad, bd, cd, dd, 1.0 / rate), np.append(lean[start:], 0.0), x0=rest)
+    expected[start:] = y[1:, 0]
+    np.testing.assert_allclose(filtered, expected, atol=1e-9)
+    # Two first-order stages of tau/2 (the same delay at DC; the filter this
+    # one replaced) give an output 0.13 m/s² away after 10 s (of 0.20).
+    num, den, _ = signal.cont2discrete(([1.0], np.polymul([tau / 2, 1.0], [tau / 2, 1.0])), 1.0 / rate,
+                                       method="zoh")
+    stages = signal.lfilter(np.ravel(num), den, lean)
+    assert np.abs(filtered - stages)[int(10 * rate):].max() > 0.05
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_gyro_bias_in_motion_converges_on_every_seed(seed):
+    # The never-resting scenario (bias up to 0.5 deg/s per axis), 9D.
+    # Measured, seeds 0-7: largest axis error 0.32-0.50 deg/s at the start,
+    # 0.07-0.17 after 60 s, 0.022-0.091 after 120 s.
+    scenario = orientation.disturbance_scenario(120.0, 0.0, rate=RATE, seed=seed)
+    _, diag = orientation.fusion(scenario.gyroscope, scenario.accelerometer, scenario.magnetometer, rate=RATE,
+                                 diagnostics=True)
+    error = np.degrees(np.abs(diag["bias_rad_s"] - scenario.gyroscope_bias_rad_s)).max(axis=1)  # deg/s
+    assert error[0] > 0.3
+    assert error[int(60 * RATE)] < 0.2
+    assert error[-1] < 0.12
+    assert error[-1] < error[0] / 3
+
+
 def test_gyro_bias_is_learned_in_motion():
     scenario = orientation.disturbance_scenario(120.0, 0.0, rate=RATE, seed=2)
     q, diag = orientation.fusion(scenario.gyroscope, scenario.accelerometer, scenario.magnetometer, rate=RATE,
                                  diagnostics=True)
     assert not diag["at_rest"].any()
     error = np.degrees(np.abs(diag["bias_rad_s"] - scenario.gyroscope_bias_rad_s))  # deg/s
-    # Measured (seed 2): 0.44 deg/s at the start, 0.034, 0.022, 0.021 deg/s after 120 s.
+    # Measured (seed 2): 0.44 deg/s at the start, 0.044, 0.017, 0.010 deg/s after 120 s.
     assert error[0].max() > 0.3
     assert error[-1].max() < 0.06
     # With the motion estimators slowed to a crawl the bias stays unlearned.
@@ -319,7 +404,7 @@ def test_ten_second_horizontal_disturbance_keeps_the_heading():
     assert not diag["magnetic_disturbance"].any()
     assert diag["heading_disturbance"][mask].mean() > 0.95
     assert not diag["heading_disturbance"][scenario.time_s > 20.0][~mask[scenario.time_s > 20.0]].any()
-    # Measured (seed 1): at most 1.05 degrees during, 0.46 rms after.
+    # Measured (seed 1): at most 1.06 degrees during, 0.49 rms after.
     assert np.abs(error[mask]).max() < 2.0
     after = scenario.time_s >= scenario.stop_s
     assert np.sqrt(np.mean(error[after] ** 2)) < 1.0
@@ -332,8 +417,8 @@ def test_thirty_second_horizontal_disturbance_stays_bounded_and_recovers():
     scenario, error, diag = _disturbance_run(30.0)
     mask, t = scenario.disturbed, scenario.time_s
     # Gyroscope alone for 30 s with the bias learned in motion: measured at
-    # most 3.1 degrees (seed 1); recovery (|error| < 2 degrees for good)
-    # 5.1 s after the end.
+    # most 2.7 degrees (seed 1); recovery (|error| < 2 degrees for good)
+    # 4.2 s after the end.
     assert np.abs(error[mask]).max() < 5.0
     late = np.flatnonzero((t >= scenario.stop_s) & (np.abs(error) >= 2.0))
     recovery_s = (t[late[-1]] - scenario.stop_s) if late.size else 0.0
@@ -347,7 +432,7 @@ def test_offline_beats_causal_and_is_reachable_from_estimate():
     causal = orientation.fusion(gyro, acc, mag, rate=RATE)
     offline, diag = orientation.fusion(gyro, acc, mag, rate=RATE, offline=True, diagnostics=True)
     e_causal, e_offline = angle_deg(causal, rotation(truth)), angle_deg(offline, rotation(truth))
-    # Measured (seed 3): total RMSE 3.78 causal, 0.29 offline (degrees).
+    # Measured (seed 3): total RMSE 3.60 causal, 0.14 offline (degrees).
     assert np.sqrt(np.mean(e_offline ** 2)) < 0.25 * np.sqrt(np.mean(e_causal ** 2))
     np.testing.assert_allclose(np.linalg.norm(offline, axis=1), 1.0, atol=1e-12)
     assert diag["final"] is None and diag["heading_disturbance"][mask].mean() > 0.9

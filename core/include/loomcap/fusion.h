@@ -9,8 +9,9 @@
  *
  * - q_strapdown (sensor -> an inertial frame I) integrates the gyroscope
  *   rates minus the bias estimate: q_k = q_(k-1) (x) exp((omega - b) dt / 2).
- * - The specific force is rotated into I and low-pass filtered there (two
- *   first-order stages of tau_accelerometer_s / 2 each). Body acceleration averages out in I while
+ * - The specific force is rotated into I and low-pass filtered there (a
+ *   second-order Butterworth filter whose delay at DC is
+ *   tau_accelerometer_s). Body acceleration averages out in I while
  *   gravity, fixed in I up to gyroscope drift, stays. q_inclination (I -> a
  *   levelled frame) is the smallest rotation that takes the filtered vector
  *   to "up", (0, 0, -1) in NED, recomputed at every sample.
@@ -50,8 +51,11 @@
  *   to tau_bias_motion_s / tau_bias_heading_s; a bias learned at rest
  *   (rest_time_s + 3 tau_bias_s) sets both to the settled gains.
  *
- * Every low-pass filter starts as a running mean of the samples seen (gain
- * max(1 - exp(-dt/tau), 1/n)) so the first estimate is available at once.
+ * Every low-pass filter starts as a running mean of the samples seen, so the
+ * first estimate is available at once: the first-order ones with gain
+ * max(1 - exp(-dt/tau), 1/n); the specific force's Butterworth (and the
+ * tilt regressor, filtered identically) is the plain running mean over the
+ * first tau_accelerometer_s and then continues from rest at that mean.
  *
  * Settings (lc_fusion_params) are kept apart from the state; one params value
  * may drive many states. The state is a plain struct: copying it saves it,
@@ -73,7 +77,7 @@ extern "C" {
 
 /** Settings of the filter; lc_fusion_default_params() gives the defaults listed. */
 typedef struct lc_fusion_params {
-    double tau_accelerometer_s;     /**< Low-pass time constant of the inertial-frame specific force, s (3.0). */
+    double tau_accelerometer_s;     /**< Delay at DC of the inertial-frame specific force's second-order Butterworth low-pass (corner sqrt(2)/tau rad/s), s (3.0). */
     double tau_magnetometer_s;      /**< Time constant of the heading correction, s (9.0). */
     double rest_gyroscope_rad_s;    /**< Rest: largest |omega - lowpass(omega)|, rad/s (0.035, 2 deg/s). */
     double rest_accelerometer_m_s2; /**< Rest: largest |f - lowpass(f)|, m/s^2 (0.5). */
@@ -104,8 +108,8 @@ typedef struct lc_fusion_state {
     lc_quat strapdown;                 /**< q_sensor->I from the bias-corrected gyroscope. */
     lc_quat inclination;               /**< q_I->levelled, from the filtered specific force. */
     double heading_correction_rad;     /**< Rotation about NED down applied last, rad, in (-pi, pi]. */
-    double accelerometer_inertial_stage[3]; /**< First low-pass stage of the specific force in I, m/s^2. */
-    double accelerometer_inertial[3];  /**< Low-pass (second stage) specific force in I, m/s^2. */
+    double accelerometer_inertial_rate[3]; /**< Rate of change of the low-pass specific force in I (the filter's second state), m/s^3. */
+    double accelerometer_inertial[3];  /**< Low-pass specific force in I, m/s^2. */
     double rest_gyroscope_lowpass[3];  /**< Low-pass sensor-frame rate of the rest detector, rad/s. */
     double rest_accelerometer_lowpass[3]; /**< Low-pass sensor-frame specific force of the rest detector, m/s^2. */
     double bias_rad_s[3];              /**< Gyroscope bias estimate, sensor frame, rad/s. */
@@ -128,8 +132,8 @@ typedef struct lc_fusion_state {
     double heading_candidate_duration_s; /**< How long that innovation has stayed self-consistent, s. */
     double bias_motion_time_s;         /**< Time the inclination correction has fed the bias, s. */
     double bias_heading_time_s;        /**< Time the heading correction has fed the bias, s. */
-    double tilt_regressor_stage[6];    /**< First low-pass stage of the levelled x and y axes in sensor coordinates, 1. */
-    double tilt_regressor[6];          /**< Their second stage: the regressor of the bias from the inclination, 1. */
+    double tilt_regressor_rate[6];     /**< Rate of change of tilt_regressor (the filter's second state), 1/s. */
+    double tilt_regressor[6];          /**< The levelled x and y axes in sensor coordinates through the specific force's low-pass: the regressor of the bias from the inclination, 1. */
     double turn_regressor[3];          /**< Low-pass levelled z axis in sensor coordinates (heading's gain), 1. */
     int heading_disturbance;           /**< 1 when the last sample's heading was rejected. */
     double bias_uncertainty[3];        /**< Uncertainty of each bias axis as a fraction of bias_max_rad_s, 1 (1 at init). */
