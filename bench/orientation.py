@@ -65,16 +65,18 @@ Three parts:
    for at least 1 s ("never" if it does not). 6D methods are turned by
    their mean heading offset over the "before" window.
 
-3. **Virtual garment** (``loomcap.garment``, ``loomcap.accuracy``): one
-   subject (SubjectA), a few of the thesis's tests, in the lab with its
+3. **Virtual garment** (``loomcap.garment``, ``loomcap.calibration``): the
+   accuracy study's five subjects and eight tests in the lab with its
    indoor disturbance (``GarmentParams(environment="lab",
    packet_version=3)``: v3 packets carry the HMC6343's raw magnetometer).
    Per-segment angle error (the study's metric against the simulated
    optical capture) of the thesis method and of the fusion filter, both
    computed from the garment's bridge bytes exactly as the hub would
-   (``accuracy.node_orientations_from_run(run, method=...)``): the fusion
-   filter runs on the decoded gyroscope, accelerometer and raw
-   magnetometer samples of each node.
+   (``accuracy.node_orientations_from_run(run, method=...)``), with the
+   thesis's mapping and with the sensor-to-segment calibration, the fusion
+   filter on uncalibrated and on calibrated nodes, and the floor the loose
+   garment and the markers leave (the simulator's true node orientations
+   through the same analysis): :func:`run_garment`.
 """
 
 from __future__ import annotations
@@ -467,58 +469,87 @@ def run_disturbance(methods: list[dict], cases=(10.0, 60.0), *, rate: float = 10
 # 3. virtual garment
 
 
-def run_garment(tests=(1, 4, 6), *, seed: int = 2011) -> dict:
-    from loomcap import accuracy
-    from loomcap.garment import GarmentParams, VirtualGarment
-    from loomcap.motion import HumanVariability, default_subjects, thesis_test
+#: The garment part's rows: (label, orientation method, node calibration, segment mapping).
+GARMENT_ROWS = (
+    ("thesis method (as published)", "thesis", None, "thesis"),
+    ("thesis method + segment calibration", "thesis", None, "functional"),
+    ("fusion, uncalibrated nodes", "fusion", None, "thesis"),
+    ("fusion, calibrated nodes", "fusion", "full", "thesis"),
+    ("fusion, calibrated nodes + segment cal.", "fusion", "full", "functional"),
+    ("floor: true node orientations", "truth", None, "thesis"),
+    ("floor + segment calibration", "truth", None, "functional"),
+)
 
-    subject = default_subjects()[0]
-    skeleton = subject.skeleton()
+
+def run_garment(subjects: int = 5, tests=tuple(range(1, 9)), *, seed: int = 2011) -> dict:
+    """The accuracy study's segment angle errors with each orientation method on the same recordings.
+
+    :func:`loomcap.calibration.calibrated_study` records the thesis's tests
+    (and one calibration take per subject) in the lab with its indoor
+    disturbance, v3 packets, and analyses each with the nominal mounting and
+    the ruler mapping (the thesis's own analysis, "thesis" mapping) and with
+    the functional sensor-to-segment calibration. Run once per orientation
+    method: the thesis method, the fusion filter on uncalibrated nodes and on
+    nodes calibrated as a lab would (six-position accelerometer and gyroscope
+    calibration and the magnetometer's ellipsoid fit, ``"full"``), and the
+    simulator's true node orientations, the floor that the cloth and the
+    markers leave whatever the method. Same seeds as ``run_study``: every
+    method sees the same recordings.
+    """
+    from loomcap import accuracy, calibration
+    from loomcap.garment import GarmentParams
+
     params = GarmentParams(environment="lab", packet_version=3)
-    garment_seed = int(np.random.SeedSequence([seed, subject.seed]).generate_state(1)[0])
-    garment = VirtualGarment(skeleton, None, params, seed=garment_seed)
     columns = list(accuracy.SEGMENT_COLUMNS)
     print()
-    print(f"virtual garment: {subject.name}, lab with its indoor disturbance, v3 packets; "
-          "segment angle error, mean over frames, degrees")
-    print(f"{'test':5s} {'method':8s} " + " ".join(f"{c[:12]:>12s}" for c in columns) + f" {'mean':>7s}")
-    out: dict[str, dict] = {}
-    sums = {"thesis": [], "fusion": []}
-    for test in tests:
-        trial = np.random.default_rng(np.random.SeedSequence([seed, subject.seed, test]))
-        motion = thesis_test(test, skeleton, subject_seed=subject.seed, duration=20.0, rate=1000.0,
-                             variability=HumanVariability(), rng=trial)
-        run = garment.run(motion, trial=test)
-        mapping = accuracy.ruler_mapping_from_capture(run.ruler, level=True)
-        # what the fusion filter is fed, against the simulator's truth: each node's mean
-        # gyroscope error (the LPR530AL's uncalibrated bias, °/s) and mean accelerometer
-        # error (the ADXL345's offset, m/s²)
-        gyro_bias = np.degrees(np.linalg.norm((run.si.gyroscope - run.truth.angular_rate).mean(axis=0), axis=1))
-        acc_offset = np.linalg.norm((run.si.accelerometer - run.truth.specific_force).mean(axis=0), axis=1)
-        entry = {"sensor_errors": {"gyroscope_bias_deg_s": gyro_bias.tolist(),
-                                   "accelerometer_offset_m_s2": acc_offset.tolist(),
-                                   "nodes": list(run.node_names)}}
-        for method in ("thesis", "fusion"):
-            orientations = accuracy.node_orientations_from_run(run, method=method)
-            result = accuracy.analyse_test(orientations, run.optical, mapping, keep_series=False)
-            seg = np.asarray(result.segment_mean_deg, dtype=float)
-            entry[method] = {"segment_mean_deg": dict(zip(columns, seg.tolist())),
-                             "segment_std_deg": dict(zip(columns, np.asarray(result.segment_std_deg).tolist())),
-                             "mean_deg": float(np.nanmean(seg)), "frames_used": int(result.frames_used)}
-            sums[method].append(seg)
-            print(f"{test:<5d} {method:8s} " + " ".join(f"{v:12.2f}" for v in seg) + f" {np.nanmean(seg):7.2f}",
-                  flush=True)
-        out[str(test)] = entry
-        print(f"      inputs: gyroscope bias per node {np.min(gyro_bias):.1f}–{np.max(gyro_bias):.1f} °/s, "
-              f"accelerometer offset {np.min(acc_offset):.2f}–{np.max(acc_offset):.2f} m/s²")
-    for method, rows in sums.items():
-        if not rows:
-            continue
-        mean = np.nanmean(np.asarray(rows), axis=0)
-        out.setdefault("mean", {})[method] = dict(zip(columns, mean.tolist()))
-        print(f"{'MEAN':5s} {method:8s} " + " ".join(f"{v:12.2f}" for v in mean) + f" {np.nanmean(mean):7.2f}")
-    return {"subject": subject.name, "tests": list(tests), "environment": "lab", "packet_version": 3,
-            "seed": seed, "columns": columns, "results": out}
+    print(f"virtual garment: {subjects} subjects x {len(tests)} tests, lab with its indoor disturbance, v3 "
+          "packets; segment angle error against the optical capture (mean over tests), and the segments' "
+          "mean angle from their true orientation, degrees")
+    summaries = {}
+    for method, node_calibration in dict.fromkeys((m, c) for _, m, c, _ in GARMENT_ROWS):
+        started = time.perf_counter()
+        if any(m == method and c == node_calibration and mapping != "thesis" for _, m, c, mapping in GARMENT_ROWS):
+            summary = calibration.calibrated_study(subjects, tests, seed=seed, params=params, method=method,
+                                                   sensor_calibration=node_calibration, progress=True).summary()
+        else:  # the thesis's mapping only: no calibration take (the same recordings and bytes)
+            study = accuracy.run_study(subjects, tests, seed=seed, params=params, method=method,
+                                       sensor_calibration=node_calibration, byte_path="python", progress=True)
+            aggregates = study.aggregates()
+            summary = {"thesis": {"segment_mean_deg": aggregates["segment"]["mean"], "truth_mean_deg": {},
+                                  "tests_used": aggregates["segment"]["tests_used"]}}
+        summaries[(method, node_calibration)] = summary
+        print(f"  {method} ({node_calibration or 'uncalibrated'}): {time.perf_counter() - started:.1f} s",
+              file=sys.stderr, flush=True)
+    header = f"{'':41s} " + " ".join(f"{c[:11]:>11s}" for c in columns) + f" {'mean':>6s} {'floor+':>6s} {'truth':>6s}"
+    print(header)
+    rows = []
+    floor = {}
+    for label, method, node_calibration, mapping in GARMENT_ROWS:
+        summary = summaries[(method, node_calibration)][mapping]
+        segment = np.asarray(summary["segment_mean_deg"], dtype=float)
+        truth_values = list(summary["truth_mean_deg"].values())
+        truth = float(np.nanmean(truth_values)) if truth_values else None
+        mean = float(np.nanmean(segment))
+        if method == "truth":
+            floor[mapping] = mean
+        rows.append({"label": label, "method": method, "sensor_calibration": node_calibration,
+                     "mapping": mapping, "segment_mean_deg": dict(zip(columns, segment.tolist())),
+                     "mean_deg": mean, "truth_mean_deg": truth, "tests_used": summary["tests_used"]})
+    for row in rows:
+        row["above_floor_deg"] = row["mean_deg"] - floor[row["mapping"]]
+        segment = [row["segment_mean_deg"][c] for c in columns]
+        print(f"{row['label']:41s} " + " ".join(f"{v:11.2f}" for v in segment)
+              + f" {row['mean_deg']:6.2f} {row['above_floor_deg']:6.2f} "
+              + ("     —" if row["truth_mean_deg"] is None else f"{row['truth_mean_deg']:6.2f}"), flush=True)
+    by_label = {row["label"]: row for row in rows}
+    published = by_label["thesis method (as published)"]
+    for label in ("fusion, calibrated nodes", "fusion, calibrated nodes + segment cal."):
+        row = by_label[label]
+        print(f"{label}: {row['mean_deg'] / published['mean_deg']:.2f} x the published thesis method's segment "
+              f"error; above the floor {row['above_floor_deg']:.2f} deg against the thesis method's "
+              f"{by_label['thesis method (as published)' if row['mapping'] == 'thesis' else 'thesis method + segment calibration']['above_floor_deg']:.2f}")
+    return {"subjects": int(subjects), "tests": list(tests), "environment": "lab", "packet_version": 3,
+            "seed": seed, "columns": columns, "rows": rows}
 
 
 # --------------------------------------------------------------------------
@@ -555,8 +586,10 @@ def main(argv=None) -> int:
     parser.add_argument("--no-broad", action="store_true", help="skip the BROAD part")
     parser.add_argument("--no-disturbance", action="store_true", help="skip the disturbance part")
     parser.add_argument("--no-garment", action="store_true", help="skip the virtual-garment part")
-    parser.add_argument("--garment-tests", nargs="+", type=int, default=[1, 4, 6], metavar="N",
-                        help="thesis tests of the garment part (default 1 4 6)")
+    parser.add_argument("--garment-subjects", type=int, default=5, metavar="N",
+                        help="subjects of the garment part (default 5, the study's)")
+    parser.add_argument("--garment-tests", nargs="+", type=int, default=list(range(1, 9)), metavar="N",
+                        help="thesis tests of the garment part (default 1 to 8)")
     parser.add_argument("--json", type=Path, metavar="FILE", help="write every number to FILE")
     args = parser.parse_args(argv)
 
@@ -579,7 +612,7 @@ def main(argv=None) -> int:
     if not args.no_disturbance:
         report["disturbance"] = run_disturbance(methods)
     if not args.no_garment:
-        report["garment"] = run_garment(tuple(args.garment_tests))
+        report["garment"] = run_garment(args.garment_subjects, tuple(args.garment_tests))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(_jsonable(report), indent=2, allow_nan=False) + "\n")

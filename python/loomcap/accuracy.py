@@ -392,7 +392,10 @@ def node_orientations_from_bridge(
             accel[:, axis] = np.interp(span, index, accel_si[:, axis])
         mag = np.full((span.shape[0], 3), np.nan)
         v3_rows = rows[v3]
-        mag[index[v3] - start] = si["magnetometer"][v3_rows]
+        raw_mag = si["magnetometer"][v3_rows]
+        if sensor_calibration is not None:
+            raw_mag = sensor_calibration[int(node)].apply_magnetometer(raw_mag)
+        mag[index[v3] - start] = raw_mag
         mag = _fill_rows(mag, index[v3] - start)
         q = fusion_method(gyro, accel, mag, rate=rate)
         out[start:, column] = quat.multiply(np.broadcast_to(turn, q.shape), q)
@@ -418,9 +421,22 @@ def node_orientations_from_run(run: Any, *, integration: str = "trapezoidal",
     ``GarmentParams(packet_version=3)``). Nothing else of the run is used
     but its layout's names, its sync rate and, for the fusion filter, the
     declination its compasses were programmed with. ``sensor_calibration``
-    (node ID → :class:`loomcap.imucal.NodeCalibration`) is forwarded."""
+    (node ID → :class:`loomcap.imucal.NodeCalibration`) is forwarded.
+
+    ``method="truth"`` is the simulator's oracle instead: the true
+    ``q_node→NED`` of every node at every sync pulse
+    (``run.truth.node_orientation``, W being NED with true north), nodes in
+    ascending ID order as from the bytes. Analysed like any method, it
+    gives the error floor of the loose garment and the markers, which no
+    orientation method can go below."""
+    if method == "truth":
+        nodes = sorted(run.layout.nodes, key=lambda node: node.id)
+        order = [list(run.node_names).index(node.name) for node in nodes]
+        truth = np.asarray(run.truth.node_orientation, dtype=float)[:, order]
+        return NodeOrientations(time_s=np.arange(truth.shape[0]) / float(run.samples.sync_rate_hz),
+                                names=tuple(node.name for node in nodes), quaternions=truth)
     names = {node.id: node.name for node in run.layout.nodes}
-    declination = _programmed_declination(run.params) if method == "fusion" else 0.0
+    declination = programmed_declination(run.params) if method == "fusion" else 0.0
     return node_orientations_from_bridge(run.bridge, sync_rate_hz=run.samples.sync_rate_hz, names=names,
                                          integration=integration, method=method, declination_rad=declination,
                                          sensor_calibration=sensor_calibration)
@@ -429,8 +445,11 @@ def node_orientations_from_run(run: Any, *, integration: str = "trapezoidal",
 #: Orientation methods of :func:`node_orientations_from_bridge`.
 ORIENTATION_METHODS = ("thesis", "fusion")
 
+#: Methods of :func:`node_orientations_from_run`: those of the bytes and the simulator's oracle.
+RUN_METHODS = ORIENTATION_METHODS + ("truth",)
 
-def _programmed_declination(params: Any) -> float:
+
+def programmed_declination(params: Any) -> float:
     """The variation a garment with ``params`` programs into its compasses, rad
     (as :class:`loomcap.garment.VirtualGarment` sets it)."""
     from loomcap.field import earth_field
@@ -1980,14 +1999,15 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
         The orientation method per node, ``"thesis"`` (default) or another
         method :func:`node_orientations_from_run` accepts (forwarded to it
         as ``method=``).
-    sensor_calibration : {None, "six-position"}
+    sensor_calibration : {None, "six-position", "full"}
         None (default): the nodes' accelerometer and gyroscope samples are
         used as the nominal scales give them. ``"six-position"``: each
         garment's nodes are first calibrated by the simulated six-position
         procedure (:func:`loomcap.imucal.calibrate_garment`, seeded from the
         garment seed): ADXL345 offsets and gains by least squares on
         |a| = g, gyroscope zero rates from the still poses; every test's
-        samples are corrected with them (:data:`SENSOR_CALIBRATIONS`).
+        samples are corrected with them. ``"full"``: also the raw
+        magnetometers' hard and soft iron (:func:`calibrate_sensors`).
 
     Returns
     -------
@@ -2021,11 +2041,7 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
                 raise ConfigError(f"layout: expected a GarmentLayout or a layout name, got {type(layout).__name__}")
             garment_seed = int(np.random.SeedSequence([seed, subject.seed]).generate_state(1)[0])
             garment = VirtualGarment(skeleton, wearer_layout, garment_params, seed=garment_seed)
-            calibrations = None
-            if sensor_calibration == "six-position":
-                from loomcap.imucal import calibrate_garment
-
-                calibrations = calibrate_garment(garment, seed=garment_seed)
+            calibrations = calibrate_sensors(garment, sensor_calibration, seed=garment_seed)
             row = []
             for test in test_numbers:
                 trial = np.random.default_rng(np.random.SeedSequence([seed, subject.seed, test]))
@@ -2046,8 +2062,41 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
     return StudyResult.from_results([s.name for s in chosen], test_numbers, rows, settings)
 
 
-#: Sensor calibrations :func:`run_study` can apply before the orientation method.
-SENSOR_CALIBRATIONS = (None, "six-position")
+#: Sensor calibrations :func:`run_study` can apply before the orientation method:
+#: ``"six-position"`` the accelerometers and gyroscopes, ``"full"`` also the raw
+#: magnetometers (:func:`calibrate_sensors`).
+SENSOR_CALIBRATIONS = (None, "six-position", "full")
+
+
+def calibrate_sensors(garment: Any, kind: str | None, *, seed: int) -> dict[int, Any] | None:
+    """The node calibrations a lab would measure for ``garment`` before a session.
+
+    Parameters
+    ----------
+    garment : loomcap.garment.VirtualGarment
+    kind : {None, "six-position", "full"}
+        None: no calibration (returns None); ``"six-position"``: each node's
+        accelerometer offsets and gains and gyroscope zero rates by the
+        six-position procedure (:func:`loomcap.imucal.calibrate_garment`);
+        ``"full"``: also each raw magnetometer's hard and soft iron from a
+        take turning the node by hand (an ellipsoid fit). The thesis method
+        uses only the gyroscope zero rates: its compass levels and corrects
+        its own magnetometer.
+    seed : int
+        Seeds the takes.
+
+    Returns
+    -------
+    dict of int to loomcap.imucal.NodeCalibration, or None
+    """
+    if kind not in SENSOR_CALIBRATIONS:
+        raise ConfigError(f"sensor_calibration: expected None or one of "
+                          f"{', '.join(c for c in SENSOR_CALIBRATIONS if c)}, got {kind!r}")
+    if kind is None:
+        return None
+    from loomcap.imucal import calibrate_garment
+
+    return calibrate_garment(garment, seed=seed, magnetometer=kind == "full")
 
 
 def thesis_aggregates(*, exclude: Iterable[tuple[str, int]] = (("SubjectE", 8),)) -> dict[str, dict[str, Any]]:
@@ -2074,12 +2123,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=20.0, help="seconds per test (default 20)")
     parser.add_argument("--reference", default="first", choices=REFERENCE_MODES,
                         help="reference frame: first (thesis), last, auto")
-    parser.add_argument("--method", default="thesis", choices=ORIENTATION_METHODS,
-                        help="node orientations: thesis (compass angles + gyroscope) or fusion (the fusion "
-                             "filter on v3 packets' raw magnetometer; the garment then sends v3)")
-    parser.add_argument("--sensor-calibration", default="none", choices=("none", "six-position"),
+    parser.add_argument("--method", default="thesis", choices=RUN_METHODS,
+                        help="node orientations: thesis (compass angles + gyroscope), fusion (the fusion "
+                             "filter on v3 packets' raw magnetometer; the garment then sends v3) or truth "
+                             "(the simulator's true node orientations: the floor set by the cloth and markers)")
+    parser.add_argument("--sensor-calibration", default="none", choices=("none", "six-position", "full"),
                         help="calibrate each node's accelerometer offsets/gains and gyroscope zero rates by "
-                             "the simulated six-position procedure before the orientation method (default none)")
+                             "the simulated six-position procedure before the orientation method; full: also "
+                             "each raw magnetometer's hard and soft iron (default none)")
     parser.add_argument("--byte-path", default="firmware", choices=BYTE_PATHS,
                         help="bridge bytes from the node firmware on the simulated bus (default) or the "
                              "garment's own packetiser")

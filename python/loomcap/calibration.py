@@ -371,14 +371,17 @@ class CalibrationData:
 
     @classmethod
     def from_bridge(cls, bridge: bytes, layout: Any, *, sync_rate_hz: float | None = None,
-                    integration: str = "trapezoidal") -> CalibrationData:
+                    integration: str = "trapezoidal", method: str = "thesis", declination_rad: float = 0.0,
+                    sensor_calibration: Mapping[int, Any] | None = None) -> CalibrationData:
         """A take's data from its bridge stream, as the hub sees it.
 
-        Orientations come from the thesis method per node
-        (:func:`loomcap.accuracy.node_orientations_from_bridge`); the raw
+        Orientations come from ``method`` per node
+        (:func:`loomcap.accuracy.node_orientations_from_bridge`: the thesis
+        method by default, or the fusion filter on v3 packets); the raw
         gyroscope and accelerometer of each node's packet at each sync pulse
         are decoded and converted to SI (the first packet of a node per
-        pulse; NaN where it sent none).
+        pulse; NaN where it sent none), corrected by ``sensor_calibration``
+        when given.
 
         Parameters
         ----------
@@ -387,13 +390,17 @@ class CalibrationData:
             Node IDs, names, segments and nominal mountings.
         sync_rate_hz : float, optional
             Default the layout's.
+        integration, method, declination_rad, sensor_calibration
+            As :func:`loomcap.accuracy.node_orientations_from_bridge`.
         """
         from loomcap.accuracy import node_orientations_from_bridge
 
         rate = float(layout.sync_rate_hz if sync_rate_hz is None else sync_rate_hz)
         names = {node.id: node.name for node in layout.nodes}
         orientations = node_orientations_from_bridge(bridge, sync_rate_hz=rate, names=names,
-                                                     integration=integration)
+                                                     integration=integration, method=method,
+                                                     declination_rad=declination_rad,
+                                                     sensor_calibration=sensor_calibration)
         records, _ = onbody.decode_bridge(bytes(bridge))
         si = onbody.to_si(records, None)
         sample = records["sample"].astype(np.int64)
@@ -414,6 +421,12 @@ class CalibrationData:
         accel = np.full((count * ids.shape[0], 3), np.nan)
         gyro[flat] = si["gyroscope"][rows]
         accel[flat] = si["accelerometer"][rows]
+        if sensor_calibration is not None:
+            for k, node_id in enumerate(ids):
+                calibration = sensor_calibration[int(node_id)]  # every node checked by the orientations
+                cells = column == k
+                gyro[flat[cells]] = calibration.apply_gyroscope(gyro[flat[cells]])
+                accel[flat[cells]] = calibration.apply_accelerometer(accel[flat[cells]])
         return cls(
             time_s=orientations.time_s, names=orientations.names,
             segments=tuple(by_name[n].segment for n in orientations.names),
@@ -423,11 +436,25 @@ class CalibrationData:
         )
 
     @classmethod
-    def from_run(cls, run: Any, *, integration: str = "trapezoidal") -> CalibrationData:
+    def from_run(cls, run: Any, *, integration: str = "trapezoidal", method: str = "thesis",
+                 sensor_calibration: Mapping[int, Any] | None = None) -> CalibrationData:
         """:meth:`from_bridge` of a :class:`loomcap.garment.GarmentRun`'s bytes
-        (nothing of the simulator's truth is used)."""
+        (nothing of the simulator's truth is used, except with the oracle
+        ``method="truth"``: the true node orientations; the fusion filter's
+        declination is the one the garment programs into its compasses)."""
+        if method == "truth":  # the oracle's orientations with the take's own rates and forces
+            data = cls.from_bridge(run.bridge, run.layout, sync_rate_hz=run.samples.sync_rate_hz,
+                                   integration=integration, sensor_calibration=sensor_calibration)
+            truth = accuracy.node_orientations_from_run(run, method="truth")
+            q = np.full(data.quaternions.shape, np.nan)
+            k = min(q.shape[0], truth.quaternions.shape[0])
+            q[:k] = truth.quaternions[:k, [truth.names.index(n) for n in data.names]]
+            return cls(time_s=data.time_s, names=data.names, segments=data.segments, nominal=data.nominal,
+                       quaternions=q, gyroscope=data.gyroscope, accelerometer=data.accelerometer)
+        declination = accuracy.programmed_declination(run.params) if method == "fusion" else 0.0
         return cls.from_bridge(run.bridge, run.layout, sync_rate_hz=run.samples.sync_rate_hz,
-                               integration=integration)
+                               integration=integration, method=method, declination_rad=declination,
+                               sensor_calibration=sensor_calibration)
 
     def window(self, start_s: float, end_s: float) -> np.ndarray:
         """Indices of the samples with ``start_s <= t <= end_s``."""
@@ -1145,6 +1172,7 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
                      params: Any = None, analysis: Any = None, duration_s: float = 20.0, rate_hz: float = 1000.0,
                      calibration_steps: Sequence[str] | None = None, calibration_trial: int = 100,
                      thresholds: StillnessThresholds | None = None, gravity: str = "orientation",
+                     method: str = "thesis", sensor_calibration: str | None = None,
                      progress: bool | Callable[[int, int, str], Any] | None = None) -> CalibratedStudy:
     """The accuracy study with and without sensor-to-segment calibration.
 
@@ -1169,6 +1197,16 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
     thresholds : StillnessThresholds, optional
     gravity : str
         As :func:`calibrate`.
+    method : {"thesis", "fusion", "truth"}
+        The node orientations of the calibration take and of every test
+        (:func:`loomcap.accuracy.node_orientations_from_run`); ``"fusion"``
+        needs ``params`` with ``packet_version=3``; ``"truth"``, the
+        simulator's true node orientations, gives the floor the cloth and
+        the markers set.
+    sensor_calibration : {None, "six-position", "full"}
+        As :func:`loomcap.accuracy.run_study`: each garment's nodes first
+        calibrated (:func:`loomcap.accuracy.calibrate_sensors`), the
+        correction applied to the calibration take and to every test.
     progress : bool or callable, optional
         True: a tqdm bar on stderr; a callable gets ``(done, total, label)``.
 
@@ -1180,6 +1218,14 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
     from loomcap.motion import DEFAULT_CALIBRATION, HumanVariability, calibration_sequence, thesis_test
 
     chosen, test_numbers, garment_params = accuracy.study_arguments(subjects, tests, params)
+    if method not in accuracy.RUN_METHODS:
+        raise ConfigError(f"method: expected one of {', '.join(accuracy.RUN_METHODS)}, got {method!r}")
+    if method == "fusion" and garment_params.packet_version != 3:
+        raise ConfigError("method: 'fusion' needs the raw magnetometer of v3 packets; pass "
+                          f"params with packet_version=3 (got {garment_params.packet_version})")
+    if sensor_calibration not in accuracy.SENSOR_CALIBRATIONS:
+        raise ConfigError(f"sensor_calibration: expected None or one of "
+                          f"{', '.join(c for c in accuracy.SENSOR_CALIBRATIONS if c)}, got {sensor_calibration!r}")
     analysis = accuracy.AnalysisParams() if analysis is None else analysis
     variability = HumanVariability()
     steps = tuple(DEFAULT_CALIBRATION if calibration_steps is None else calibration_steps)
@@ -1195,11 +1241,12 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
             garment_seed = int(np.random.SeedSequence([seed, subject.seed]).generate_state(1)[0])
             garment = VirtualGarment(skeleton, None, garment_params, seed=garment_seed)
             nominal = {node.name: node.mounting for node in garment.layout.nodes}
+            node_calibration = accuracy.calibrate_sensors(garment, sensor_calibration, seed=garment_seed)
             take_rng = np.random.default_rng(np.random.SeedSequence([seed, subject.seed, calibration_trial]))
             take = calibration_sequence(skeleton, steps, subject_seed=subject.seed, rate=rate_hz,
                                         variability=variability, rng=take_rng)
             take_run = garment.run(take.motion, trial=calibration_trial)
-            data = CalibrationData.from_run(take_run)
+            data = CalibrationData.from_run(take_run, method=method, sensor_calibration=node_calibration)
             source = f"{subject.name} calibration take"
             variants = {}
             for name, (calibrated, use_functional, use_heading) in VARIANTS.items():
@@ -1219,7 +1266,8 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
                 motion = thesis_test(test, skeleton, subject_seed=subject.seed, duration=duration_s, rate=rate_hz,
                                      variability=variability, rng=trial)
                 recording = garment.run(motion, trial=test)
-                orientations = accuracy.node_orientations_from_run(recording)
+                orientations = accuracy.node_orientations_from_run(recording, method=method,
+                                                                   sensor_calibration=node_calibration)
                 mapping = accuracy.ruler_mapping_from_capture(recording.ruler)
                 names = orientations.names
                 segment_index = [recording.skeleton.segment_index(recording.layout.node(n).segment) for n in names]
@@ -1240,6 +1288,7 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
                 report(done, total, f"{subject.name} test {test}")
     settings = {"seed": int(seed), "duration_s": float(duration_s), "rate_hz": float(rate_hz),
                 "calibration_steps": list(steps), "calibration_trial": int(calibration_trial), "gravity": gravity,
+                "method": method, "sensor_calibration": sensor_calibration,
                 "analysis": analysis.to_dict(), "garment": garment_params.as_dict()}
     studies = {name: accuracy.StudyResult.from_results([s.name for s in chosen], test_numbers, rows[name], settings)
                for name in VARIANTS}

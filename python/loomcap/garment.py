@@ -101,7 +101,7 @@ _KEY_MAGNETOMETER = 12
 
 #: µT per count of the HMC6343 raw magnetometer as v3 packets carry it, and the count limit.
 _MAGNETOMETER_UT_PER_COUNT = onbody.MAGNETOMETER_UT_PER_COUNT
-_MAGNETOMETER_COUNT_LIMIT = 2000
+_MAGNETOMETER_COUNT_LIMIT = onbody.MAGNETOMETER_COUNT_LIMIT
 
 
 def _number(owner: str, name: str, value: Any, *, low: float | None = None, strict: bool = False) -> float:

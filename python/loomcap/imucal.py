@@ -37,7 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -47,7 +47,9 @@ from scipy.spatial.transform import Rotation
 
 from loomcap.errors import ConfigError, InputError
 from loomcap.files import atomic_open
-from loomcap.onbody import NodeScales
+from loomcap.field import SensorIron, earth_field
+from loomcap.magcal import fit_ellipsoid
+from loomcap.onbody import MAGNETOMETER_COUNT_LIMIT, MAGNETOMETER_UT_PER_COUNT, NodeScales
 from loomcap.sensors import STANDARD_GRAVITY, Adxl345, Adxl345Params, Lpr530al, Lpr530alParams
 
 __all__ = [
@@ -64,6 +66,9 @@ __all__ = [
     "SIX_POSITION_FORCE_DIRECTIONS",
     "simulate_six_position",
     "calibrate_take",
+    "MagnetometerTake",
+    "simulate_magnetometer_take",
+    "calibrate_magnetometer",
     "calibrate_garment",
     "save_calibrations",
     "load_calibrations",
@@ -381,12 +386,21 @@ class NodeCalibration:
         Gyroscope reading at rest, rad/s.
     accelerometer_residual_mps2 : float
         The fit's RMS residual of |a| - g, m/s² (NaN when unknown).
+    magnetometer_offset_ut : ndarray, shape (3,)
+        Hard iron left in the raw magnetometer the node sends (what the
+        HMC6343's own hard-iron offset did not remove), µT; zero when the
+        magnetometer was not calibrated.
+    magnetometer_correction : ndarray, shape (3, 3)
+        Soft-iron correction ``S⁻¹`` (:class:`loomcap.magcal.EllipsoidFit`),
+        dimensionless; identity when not calibrated.
     """
 
     accelerometer_offset_mps2: np.ndarray
     accelerometer_gain: np.ndarray
     gyroscope_zero_rad_s: np.ndarray
     accelerometer_residual_mps2: float = float("nan")
+    magnetometer_offset_ut: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    magnetometer_correction: np.ndarray = field(default_factory=lambda: np.eye(3))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "accelerometer_offset_mps2",
@@ -398,6 +412,14 @@ class NodeCalibration:
         object.__setattr__(self, "gyroscope_zero_rad_s",
                            _triple(self.gyroscope_zero_rad_s, "NodeCalibration.gyroscope_zero_rad_s"))
         object.__setattr__(self, "accelerometer_residual_mps2", float(self.accelerometer_residual_mps2))
+        object.__setattr__(self, "magnetometer_offset_ut",
+                           _triple(self.magnetometer_offset_ut, "NodeCalibration.magnetometer_offset_ut"))
+        correction = np.asarray(self.magnetometer_correction, dtype=float)
+        if correction.shape != (3, 3) or not np.all(np.isfinite(correction)) \
+                or abs(float(np.linalg.det(correction))) < 1e-6:
+            raise ConfigError("NodeCalibration.magnetometer_correction: expected an invertible 3x3 matrix of "
+                              f"finite numbers, got {self.magnetometer_correction!r}")
+        object.__setattr__(self, "magnetometer_correction", correction)
 
     @classmethod
     def identity(cls) -> NodeCalibration:
@@ -411,6 +433,16 @@ class NodeCalibration:
     def apply_gyroscope(self, samples_rad_s: Any) -> np.ndarray:
         """Corrected angular rate (N, 3), rad/s, from readings (N, 3), rad/s."""
         return _samples(samples_rad_s, "samples_rad_s") - self.gyroscope_zero_rad_s
+
+    def apply_magnetometer(self, samples_ut: Any) -> np.ndarray:
+        """Corrected field (N, 3), µT, node frame, from raw readings (N, 3), µT:
+        ``S⁻¹ (m − h)``."""
+        return (_samples(samples_ut, "samples_ut") - self.magnetometer_offset_ut) @ self.magnetometer_correction.T
+
+    @property
+    def magnetometer_calibrated(self) -> bool:
+        """Whether a magnetometer correction is carried (not the identity)."""
+        return bool(np.any(self.magnetometer_offset_ut != 0.0) or np.any(self.magnetometer_correction != np.eye(3)))
 
     def node_scales(self, base: NodeScales | None = None) -> NodeScales:
         """The node's :class:`~loomcap.onbody.NodeScales` with the gyroscope
@@ -430,6 +462,8 @@ class NodeCalibration:
             "accelerometer_gain": self.accelerometer_gain.tolist(),
             "gyroscope_zero_rad_s": self.gyroscope_zero_rad_s.tolist(),
             "accelerometer_residual_mps2": None if math.isnan(residual) else residual,
+            "magnetometer_offset_ut": self.magnetometer_offset_ut.tolist(),
+            "magnetometer_correction": self.magnetometer_correction.tolist(),
         }
 
     @classmethod
@@ -440,7 +474,9 @@ class NodeCalibration:
             return cls(np.asarray(data["accelerometer_offset_mps2"], dtype=float),
                        np.asarray(data["accelerometer_gain"], dtype=float),
                        np.asarray(data["gyroscope_zero_rad_s"], dtype=float),
-                       float("nan") if residual is None else float(residual))
+                       float("nan") if residual is None else float(residual),
+                       np.asarray(data.get("magnetometer_offset_ut", [0.0, 0.0, 0.0]), dtype=float),
+                       np.asarray(data.get("magnetometer_correction", np.eye(3).tolist()), dtype=float))
         except KeyError as error:
             raise InputError(f"{source}: missing field {error.args[0]!r}") from None
         except (TypeError, ValueError, ConfigError) as error:
@@ -659,18 +695,133 @@ def calibrate_take(take: SixPositionTake, *, g: float = STANDARD_GRAVITY) -> Nod
     return NodeCalibration(accel.offset_mps2, accel.gain, gyro.zero_rate_rad_s, accel.residual_rms_mps2)
 
 
-def calibrate_garment(garment: Any, *, seed: int = 0, **options: Any) -> dict[int, NodeCalibration]:
+@dataclass(frozen=True)
+class MagnetometerTake:
+    """A simulated magnetometer calibration take: one node turned by hand in a uniform field.
+
+    Attributes
+    ----------
+    time_s : ndarray, shape (N,)
+        Reading times, s (the compass's reading rate).
+    magnetometer_ut : ndarray, shape (N, 3)
+        The raw magnetometer as the node sends it (v3 packets): quantised to
+        :data:`loomcap.onbody.MAGNETOMETER_UT_PER_COUNT`, µT, node frame.
+    orientation : ndarray, shape (N, 4)
+        ``q_node→NED`` of each reading (w, x, y, z).
+    true_offset_ut : ndarray, shape (3,)
+        The hard iron left in the readings, µT (the oracle; unused by the fit).
+    true_soft_iron : ndarray, shape (3, 3)
+        The sensor's soft iron ``S`` (the oracle).
+    """
+
+    time_s: np.ndarray
+    magnetometer_ut: np.ndarray
+    orientation: np.ndarray
+    true_offset_ut: np.ndarray
+    true_soft_iron: np.ndarray
+
+
+def simulate_magnetometer_take(iron: Any = None, *, stored_offset_ut: Any = (0.0, 0.0, 0.0),
+                               field_ned_ut: Any = None, noise_ut: float = 0.1, duration_s: float = 60.0,
+                               rate_hz: float = 10.0, seed: int = 0) -> MagnetometerTake:
+    """A node's magnetometer turned through every direction in a uniform field.
+
+    The operator turns the node by hand for ``duration_s`` away from steel
+    (a uniform field): two full turns of heading while the nose swings up
+    and down (±75°, three times) and the node rolls (±170°, 1.7 times), so
+    every axis sweeps the whole circle. Each reading is the field in the
+    node frame through the sensor's iron (``m = S b + h``), with white noise,
+    minus the offset the HMC6343 stored from its own hard-iron routine,
+    quantised as v3 packets carry it.
+
+    Parameters
+    ----------
+    iron : loomcap.field.SensorIron, optional
+        The sensor's hard and soft iron; default none (identity).
+    stored_offset_ut : array_like, shape (3,)
+        The HMC6343's stored hard-iron offset, µT.
+    field_ned_ut : array_like, shape (3,), optional
+        The uniform field, µT in NED; default the WMM field at the thesis's
+        site and date (:func:`loomcap.field.earth_field`).
+    noise_ut : float
+        White noise per reading and axis, µT, >= 0.
+    duration_s, rate_hz : float
+        Length of the take, s, and reading rate, Hz (the compass's 10 Hz).
+    seed : int
+        Seeds the noise.
+
+    Returns
+    -------
+    MagnetometerTake
+    """
+    iron = SensorIron() if iron is None else iron
+    if not isinstance(iron, SensorIron):
+        raise ConfigError(f"iron: expected a loomcap.field.SensorIron, got {type(iron).__name__}")
+    stored = _triple(stored_offset_ut, "stored_offset_ut")
+    field_ned = earth_field().vector_ut if field_ned_ut is None else _triple(field_ned_ut, "field_ned_ut")
+    duration, rate, noise = float(duration_s), float(rate_hz), float(noise_ut)
+    if not (math.isfinite(duration) and duration > 0.0 and math.isfinite(rate) and rate > 0.0
+            and math.isfinite(noise) and noise >= 0.0):
+        raise ConfigError("simulate_magnetometer_take: need duration_s > 0, rate_hz > 0 and noise_ut >= 0")
+    count = int(round(duration * rate))
+    if count < 10:
+        raise ConfigError(f"simulate_magnetometer_take: {count} readings; need duration_s * rate_hz >= 10")
+    time = np.arange(count) / rate
+    phase = time / duration
+    angles = np.column_stack([2.0 * 2.0 * np.pi * phase,
+                              np.radians(75.0) * np.sin(2.0 * np.pi * 3.0 * phase),
+                              np.radians(170.0) * np.sin(2.0 * np.pi * 1.7 * phase + 0.5)])
+    turn = Rotation.from_euler("ZYX", angles)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x3A6]))
+    sensed = iron.apply(turn.inv().apply(field_ned)) + rng.normal(0.0, noise, (count, 3)) - stored
+    counts = np.clip(np.rint(sensed / MAGNETOMETER_UT_PER_COUNT), -MAGNETOMETER_COUNT_LIMIT, MAGNETOMETER_COUNT_LIMIT)
+    q = turn.as_quat()[:, [3, 0, 1, 2]]
+    return MagnetometerTake(time_s=time, magnetometer_ut=counts * MAGNETOMETER_UT_PER_COUNT, orientation=q,
+                            true_offset_ut=iron.hard_iron_ut - stored, true_soft_iron=iron.soft_iron.copy())
+
+
+def calibrate_magnetometer(calibration: NodeCalibration, magnetometer_ut: Any) -> NodeCalibration:
+    """``calibration`` with the magnetometer correction fitted to a take.
+
+    The hard and soft iron come from :func:`loomcap.magcal.fit_ellipsoid`
+    (its coverage check refuses a take that turned too little, naming the
+    missing rotation) with the ``det S = 1`` scale: the corrected field
+    keeps the take's mean norm, µT.
+
+    Parameters
+    ----------
+    calibration : NodeCalibration
+        The node's inertial calibration (kept as it is).
+    magnetometer_ut : array_like, shape (N, 3)
+        Raw readings of the take, µT, node frame.
+
+    Returns
+    -------
+    NodeCalibration
+    """
+    fit = fit_ellipsoid(magnetometer_ut)
+    return replace(calibration, magnetometer_offset_ut=fit.offset_ut, magnetometer_correction=fit.correction)
+
+
+def calibrate_garment(garment: Any, *, seed: int = 0, magnetometer: bool = False,
+                      **options: Any) -> dict[int, NodeCalibration]:
     """Calibrate every node of a :class:`loomcap.garment.VirtualGarment` by the six-position procedure.
 
     Each node's own ADXL345 and gyroscope (their constants, fresh noise
     streams keyed by ``seed`` and the node ID) go through
-    :func:`simulate_six_position` and :func:`calibrate_take`.
+    :func:`simulate_six_position` and :func:`calibrate_take`. With
+    ``magnetometer=True`` each node's magnetometer (its own iron and the
+    offset its compass stored, fresh noise) is also turned through
+    :func:`simulate_magnetometer_take` in the site's earth field and fitted
+    (:func:`calibrate_magnetometer`).
 
     Parameters
     ----------
     garment : loomcap.garment.VirtualGarment
     seed : int
         Seeds the takes.
+    magnetometer : bool
+        Also calibrate the raw magnetometer (hard and soft iron).
     **options
         Passed to :func:`simulate_six_position` (e.g. ``hold_s``).
 
@@ -683,7 +834,14 @@ def calibrate_garment(garment: Any, *, seed: int = 0, **options: Any) -> dict[in
     for node, part in zip(garment.layout.nodes, garment.nodes):  # loop over nodes
         take_seed = int(np.random.SeedSequence([int(seed), int(node.id)]).generate_state(1)[0])
         take = simulate_six_position(part.accelerometer, part.gyroscope, seed=take_seed, **options)
-        out[int(node.id)] = calibrate_take(take)
+        calibration = calibrate_take(take)
+        if magnetometer:
+            compass = part.compass.params
+            rotation = simulate_magnetometer_take(part.iron, stored_offset_ut=compass.hard_iron_offset_ut,
+                                                  noise_ut=compass.magnetometer_noise_ut,
+                                                  rate_hz=compass.update_rate_hz, seed=take_seed)
+            calibration = calibrate_magnetometer(calibration, rotation.magnetometer_ut)
+        out[int(node.id)] = calibration
     return out
 
 
@@ -695,6 +853,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``loomcap imucal``."""
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated part and take (default 0)")
     parser.add_argument("--hold", type=float, default=4.0, help="seconds still per pose (default 4)")
+    parser.add_argument("--magnetometer", action="store_true",
+                        help="also turn the node's magnetometer (drawn hard iron σ 5 µT, soft iron σ 0.01) "
+                             "through a one-minute take and fit its ellipsoid")
     parser.add_argument("--out", help="write the node calibration as JSON to this file (node ID 0x10)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
@@ -703,16 +864,19 @@ def run(args: argparse.Namespace) -> int:
     """Simulate a six-position take of one drawn node, calibrate it, compare with the part's truth."""
     take = simulate_six_position(seed=args.seed, hold_s=args.hold)
     calibration = calibrate_take(take)
+    truth = {"accelerometer_offset_mps2": take.true_offset_mps2,
+             "accelerometer_gain": take.true_gain,
+             "gyroscope_zero_rad_s": take.true_gyroscope_zero_rad_s}
+    if args.magnetometer:
+        iron = SensorIron.random(np.random.default_rng(np.random.SeedSequence([int(args.seed), 0x3A6, 1])),
+                                 hard_iron_sigma_ut=5.0, soft_iron_sigma=0.01)
+        rotation = simulate_magnetometer_take(iron, seed=args.seed)
+        calibration = calibrate_magnetometer(calibration, rotation.magnetometer_ut)
+        truth["magnetometer_offset_ut"] = rotation.true_offset_ut
     result = {
         "calibration": calibration.to_dict(),
-        "truth": {"accelerometer_offset_mps2": take.true_offset_mps2.tolist(),
-                  "accelerometer_gain": take.true_gain.tolist(),
-                  "gyroscope_zero_rad_s": take.true_gyroscope_zero_rad_s.tolist()},
-        "error": {"accelerometer_offset_mps2": (calibration.accelerometer_offset_mps2
-                                                - take.true_offset_mps2).tolist(),
-                  "accelerometer_gain": (calibration.accelerometer_gain - take.true_gain).tolist(),
-                  "gyroscope_zero_rad_s": (calibration.gyroscope_zero_rad_s
-                                           - take.true_gyroscope_zero_rad_s).tolist()},
+        "truth": {key: value.tolist() for key, value in truth.items()},
+        "error": {key: (getattr(calibration, key) - value).tolist() for key, value in truth.items()},
     }
     if args.out:
         save_calibrations(args.out, {0x10: calibration})
@@ -720,7 +884,9 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result, indent=1))
         return 0
     for key, unit in (("accelerometer_offset_mps2", "m/s²"), ("accelerometer_gain", ""),
-                      ("gyroscope_zero_rad_s", "rad/s")):
+                      ("gyroscope_zero_rad_s", "rad/s"), ("magnetometer_offset_ut", "µT")):
+        if key not in truth:
+            continue
         fmt = lambda v: " ".join(f"{x:+.5f}" for x in v)  # noqa: E731
         print(f"{key:28s} fit {fmt(result['calibration'][key])}  true {fmt(result['truth'][key])}  {unit}")
     print(f"residual |a| - g rms: {calibration.accelerometer_residual_mps2:.5f} m/s²")

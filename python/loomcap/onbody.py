@@ -51,6 +51,7 @@ __all__ = [
     "KIND_V3",
     "KIND_SYNC",
     "MAGNETOMETER_UT_PER_COUNT",
+    "MAGNETOMETER_COUNT_LIMIT",
     "RECORD_DTYPE",
     "PACKET_SIZES",
     "NodeScales",
@@ -77,6 +78,9 @@ PACKET_SIZES = {KIND_V1_FULL: 17, KIND_V1_HALF: 11, KIND_V2: 15, KIND_V3: 23}
 
 #: Scale of the v3 magnetometer fixed by the protocol, µT per count (1 mG).
 MAGNETOMETER_UT_PER_COUNT = 0.1
+
+#: Largest magnitude of a v3 magnetometer count the HMC6343 gives (±200 µT).
+MAGNETOMETER_COUNT_LIMIT = 2000
 
 _KIND_NAMES = {"v1_full": KIND_V1_FULL, "v1_half": KIND_V1_HALF, "v2": KIND_V2, "v3": KIND_V3}
 

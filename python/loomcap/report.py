@@ -558,7 +558,7 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
 
         declination = garment.get("declination", GarmentParams().declination)
         options = {"method": method,
-                   "declination_rad": accuracy._programmed_declination(argparse.Namespace(declination=declination))}
+                   "declination_rad": accuracy.programmed_declination(argparse.Namespace(declination=declination))}
     wanted = None if tests is None else {int(t) for t in tests}
     subjects: list[str] = []
     test_numbers: list[int] = []

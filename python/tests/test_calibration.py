@@ -15,7 +15,7 @@ from loomcap import accuracy
 from loomcap import calibration as cal
 from loomcap import quaternion as quat
 from loomcap.cloth import LooseFitParams
-from loomcap.errors import InputError, LoomcapError
+from loomcap.errors import ConfigError, InputError, LoomcapError
 from loomcap.garment import GarmentParams, VirtualGarment
 from loomcap.motion import (
     HumanVariability,
@@ -347,3 +347,39 @@ def test_facing_direction_comes_from_the_torso(ideal_take):
     # the torso node's own misalignment (2° sigma) is all that separates it from the subject's heading
     assert math.degrees(calibration.facing_rad) == pytest.approx(120.0, abs=4.0)
     assert calibration.reference_node == "torso"
+
+
+def test_calibrated_study_with_the_fusion_filter_and_the_truth_floor():
+    kwargs = dict(seed=2011, duration_s=6.0, rate_hz=500.0, params=GarmentParams(packet_version=3))
+    thesis = cal.calibrated_study(["A"], [1], **kwargs)
+    fusion = cal.calibrated_study(["A"], [1], method="fusion", sensor_calibration="full", **kwargs)
+    floor = cal.calibrated_study(["A"], [1], method="truth", **kwargs)
+    assert fusion.settings["method"] == "fusion" and fusion.settings["sensor_calibration"] == "full"
+    # the oracle's own orientations leave only the cloth: below either method, per variant
+    for variant in ("thesis", "functional"):
+        bottom = float(np.nanmean(floor.truth_error_deg[variant]))
+        assert bottom < float(np.nanmean(thesis.truth_error_deg[variant])), variant
+        assert bottom < float(np.nanmean(fusion.truth_error_deg[variant])), variant
+    # calibrating the mountings removes most of the floor's misalignment
+    assert np.nanmean(floor.truth_error_deg["functional"]) < 0.7 * np.nanmean(floor.truth_error_deg["thesis"])
+    with pytest.raises(ConfigError, match="packet_version=3"):
+        cal.calibrated_study(["A"], [1], method="fusion", duration_s=2.0)
+    with pytest.raises(ConfigError, match="method"):
+        cal.calibrated_study(["A"], [1], method="compass", duration_s=2.0)
+    with pytest.raises(ConfigError, match="sensor_calibration"):
+        cal.calibrated_study(["A"], [1], sensor_calibration="twelve-position", duration_s=2.0)
+
+
+def test_truth_method_is_the_simulators_node_orientations():
+    from loomcap.motion import thesis_test
+
+    garment = VirtualGarment(SKELETON, None, GarmentParams(optical_enabled=False), seed=2)
+    run = garment.run(thesis_test(2, SKELETON, subject_seed=SUBJECT.seed, duration=2.0, rate=250.0,
+                                  rng=np.random.default_rng(1)))
+    nodes = accuracy.node_orientations_from_run(run, method="truth")
+    thesis = accuracy.node_orientations_from_run(run)
+    assert nodes.names == thesis.names
+    for column, name in enumerate(nodes.names):
+        np.testing.assert_array_equal(nodes.quaternions[:, column],
+                                      run.truth.node_orientation[:, run.node_names.index(name)])
+    np.testing.assert_allclose(np.diff(nodes.time_s), 1.0 / run.samples.sync_rate_hz)

@@ -204,3 +204,98 @@ def test_cli_prints_fit_against_truth(tmp_path, capsys):
     result = json.loads(capsys.readouterr().out)
     assert np.abs(result["error"]["accelerometer_offset_mps2"]).max() < 0.01
     assert 0x10 in imucal.load_calibrations(out)
+
+
+# --------------------------------------------------------------------------
+# the raw magnetometer's hard and soft iron
+
+
+def test_magnetometer_take_fit_recovers_hard_iron_and_direction():
+    from scipy.spatial.transform import Rotation
+
+    from loomcap.field import SensorIron, earth_field
+
+    iron = SensorIron.random(np.random.default_rng(11), hard_iron_sigma_ut=5.0, soft_iron_sigma=0.05)
+    take = imucal.simulate_magnetometer_take(iron, stored_offset_ut=(1.0, -2.0, 0.5), seed=4)
+    calibration = imucal.calibrate_magnetometer(imucal.NodeCalibration.identity(), take.magnetometer_ut)
+    assert calibration.magnetometer_calibrated
+    np.testing.assert_allclose(calibration.magnetometer_offset_ut, iron.hard_iron_ut - [1.0, -2.0, 0.5], atol=0.1)
+    # oracle: the earth field seen through scipy's rotation of each reading's true orientation
+    field_node = Rotation.from_quat(take.orientation[:, [1, 2, 3, 0]]).inv().apply(earth_field().vector_ut)
+
+    def direction_error_deg(readings):
+        cosine = np.sum(readings * field_node, axis=1) / np.linalg.norm(readings, axis=1) \
+            / np.linalg.norm(field_node, axis=1)
+        return float(np.degrees(np.sqrt(np.mean(np.arccos(np.clip(cosine, -1.0, 1.0)) ** 2))))
+
+    before = direction_error_deg(take.magnetometer_ut)
+    after = direction_error_deg(calibration.apply_magnetometer(take.magnetometer_ut))
+    assert before > 3.0 and after < 0.3, (before, after)
+    # the inertial part is kept as it was
+    np.testing.assert_array_equal(calibration.accelerometer_gain, np.ones(3))
+
+
+def test_magnetometer_fit_refuses_a_take_turned_about_one_axis():
+    from loomcap.magcal import CoverageError
+
+    angle = np.linspace(0.0, 2.0 * np.pi, 200)
+    level = np.column_stack([20.0 * np.cos(angle), -20.0 * np.sin(angle), np.full_like(angle, 45.0)])
+    with pytest.raises(CoverageError):
+        imucal.calibrate_magnetometer(imucal.NodeCalibration.identity(), level)
+
+
+def test_magnetometer_correction_round_trips_and_old_files_load(tmp_path):
+    correction = np.array([[1.02, 0.01, 0.0], [0.01, 0.98, 0.02], [0.0, 0.02, 1.0]])
+    calibration = imucal.NodeCalibration(np.zeros(3), np.ones(3), np.zeros(3), 0.01,
+                                         magnetometer_offset_ut=np.array([1.5, -0.5, 2.0]),
+                                         magnetometer_correction=correction)
+    path = tmp_path / "cal.json"
+    imucal.save_calibrations(path, {0x11: calibration})
+    loaded = imucal.load_calibrations(path)[0x11]
+    np.testing.assert_array_equal(loaded.magnetometer_offset_ut, calibration.magnetometer_offset_ut)
+    np.testing.assert_array_equal(loaded.magnetometer_correction, correction)
+    raw = np.array([[21.5, -3.5, 48.0]])
+    np.testing.assert_allclose(loaded.apply_magnetometer(raw), (raw - [1.5, -0.5, 2.0]) @ correction.T)
+    # a file written before the magnetometer fields: identity correction
+    data = json.loads(path.read_text())
+    for key in ("magnetometer_offset_ut", "magnetometer_correction"):
+        del data["nodes"]["0x11"][key]
+    path.write_text(json.dumps(data))
+    old = imucal.load_calibrations(path)[0x11]
+    assert not old.magnetometer_calibrated
+    np.testing.assert_array_equal(old.apply_magnetometer(raw), raw)
+    with pytest.raises(ConfigError, match="magnetometer_correction"):
+        imucal.NodeCalibration(np.zeros(3), np.ones(3), np.zeros(3), magnetometer_correction=np.zeros((3, 3)))
+
+
+def test_full_calibration_corrects_the_fusion_heading_of_badly_ironed_nodes():
+    # boards with 15 µT of hard iron the compass never calibrated: the HMC6343 stores no
+    # offset, so the raw magnetometer carries it all
+    params = GarmentParams(packet_version=3, optical_enabled=False, compass_calibrated=False,
+                           board_hard_iron_sigma_ut=15.0, environment="outdoors")
+    motion = thesis_test(1, SKELETON, subject_seed=SUBJECT.seed, duration=6.0, rate=250.0,
+                         rng=np.random.default_rng(8))
+    garment = VirtualGarment(SKELETON, None, params, seed=5)
+    run = garment.run(motion)
+    errors = []
+    for kind in ("six-position", "full"):
+        calibrations = acc.calibrate_sensors(garment, kind, seed=5)
+        assert all(c.magnetometer_calibrated == (kind == "full") for c in calibrations.values())
+        nodes = acc.node_orientations_from_run(run, method="fusion", sensor_calibration=calibrations)
+        order = [run.node_names.index(name) for name in nodes.names]
+        truth = run.truth.node_orientation[:, order][: nodes.quaternions.shape[0]]
+        late = slice(nodes.quaternions.shape[0] // 2, None)
+        error = quat.angle_between(nodes.quaternions[late].reshape(-1, 4), truth[late].reshape(-1, 4), degrees=True)
+        errors.append(float(np.mean(error)))
+    # oracle: the simulator's true node orientations (measured: 30.2 deg with the inertial calibration
+    # alone, 1.3 deg with the magnetometer's too)
+    assert errors[0] > 10.0 and errors[1] < 3.0, errors
+
+
+def test_cli_with_the_magnetometer_take(capsys):
+    parser = argparse.ArgumentParser()
+    imucal.add_arguments(parser)
+    assert imucal.run(parser.parse_args(["--seed", "2", "--magnetometer", "--json"])) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert np.abs(result["error"]["magnetometer_offset_ut"]).max() < 0.1
+    assert np.linalg.norm(result["truth"]["magnetometer_offset_ut"]) > 1.0
