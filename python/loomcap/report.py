@@ -489,7 +489,7 @@ def _manifest_runs(root: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
 def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int] | None = None,
                        analysis: accuracy.AnalysisParams | None = None,
                        progress: bool | Any = None, keep_series: bool = True,
-                       method: str = "thesis") -> accuracy.StudyResult:
+                       method: str = "thesis", node_calibration: bool = False) -> accuracy.StudyResult:
     """The accuracy study of the recordings ``loomcap simulate --protocol thesis`` wrote.
 
     ``directory/manifest.json`` lists the runs; per run the node
@@ -520,6 +520,11 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
         ``"thesis"`` (default) or ``"fusion"``, which needs recordings with v3
         packets (``loomcap simulate --packet-version 3``); its heading is turned
         by the declination the manifest's garment programmed into its compasses.
+    node_calibration : bool
+        Correct each node's samples with the node calibration the manifest
+        lists beside the recordings (``nodes.imucal.json``,
+        :func:`loomcap.imucal.load_calibrations`) before the method; a run
+        listing none is an :class:`~loomcap.errors.InputError`.
 
     Returns
     -------
@@ -578,6 +583,17 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
             if (subject, test) not in by_cell:
                 raise InputError(f"{root / 'manifest.json'}: {subject} has no test {test} (the report needs every "
                                  "subject to have every test)")
+    calibrations: dict[str, Any] = {}
+    if node_calibration:
+        from loomcap.imucal import load_calibrations
+
+        for (subject, test), entry in by_cell.items():
+            name = entry["files"].get("node_calibration")
+            if name is None:
+                raise InputError(f"{root / 'manifest.json'}: {subject} test {test} lists no node calibration "
+                                 "(nodes.imucal.json); simulate again, or analyse without the node calibration")
+            if name not in calibrations:
+                calibrations[name] = load_calibrations(root / name)
     total = len(subjects) * len(test_numbers)
     rows = []
     durations = set()
@@ -591,8 +607,11 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
                 durations.add(recording.metadata.get("duration_s"))
                 names = dict(zip(recording.node_ids, recording.node_names))
                 bridge = (root / files["bridge"]).read_bytes() if "bridge" in files else recording.bridge
+                node_options = dict(options)
+                if node_calibration:
+                    node_options["sensor_calibration"] = calibrations[files["node_calibration"]]
                 orientations = accuracy.node_orientations_from_bridge(bridge, sync_rate_hz=recording.sync_rate_hz,
-                                                                      names=names, **options)
+                                                                      names=names, **node_options)
                 mapping = compare.recording_mapping(recording)
                 if "c3d" in files:
                     optical: Any = compare.read_optical(root / files["c3d"])
@@ -613,6 +632,8 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
     settings = {"seed": manifest.get("seed"), "duration_s": duration, "byte_path": "python", "method": method,
                 "analysis": params.to_dict(), "garment": manifest.get("params", {}), "source": "recordings",
                 "recordings": str(root)}
+    if node_calibration:
+        settings["sensor_calibration"] = "recorded"
     return accuracy.StudyResult.from_results(subjects, test_numbers, rows, settings)
 
 
@@ -1137,9 +1158,24 @@ def _methods_text(studies: Mapping[str, accuracy.StudyResult]) -> str:
             + ("the recordings in " + ", ".join(sorted({str(s.settings.get('recordings')) for s in studies.values()}))
                if sources == ["recordings"] else "the virtual garment run once per study with the same seeds")
             + ") with each orientation method per node. The garment sends v3 packets: the v1 full packet's fields "
-              "(which the thesis method reads) plus the raw magnetometer (which the fusion filter reads). Per "
-              "column the mean of the test means, flagged tests left out; each kind's last row is the mean over "
-              "its columns. Marker distances mm, angles deg.")
+              "(which the thesis method reads) plus the raw magnetometer (which the fusion filter reads). "
+            + _calibration_note(studies)
+            + "Per column the mean of the test means, flagged tests left out; each kind's last row is the mean "
+              "over its columns. Marker distances mm, angles deg.")
+
+
+def _calibration_note(studies: Mapping[str, accuracy.StudyResult]) -> str:
+    notes = []
+    for name, study in studies.items():
+        kind = study.settings.get("sensor_calibration")
+        if kind:
+            notes.append(f"the {name} method's nodes calibrated as a lab would before the session ({kind}: "
+                         + ("the accelerometers, the gyroscopes' zero rates and the raw magnetometers' hard and "
+                            "soft iron" if kind in ("full", "recorded") else "the accelerometers and the "
+                            "gyroscopes' zero rates") + ")")
+        else:
+            notes.append(f"the {name} method's nodes uncalibrated")
+    return ("With " + "; ".join(notes) + ". ") if notes else ""
 
 
 _CALIBRATION_TEXT = ("The same subjects, tests and seeds recorded once (loomcap.calibration.calibrated_study): "
@@ -1428,6 +1464,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="thesis", choices=accuracy.ORIENTATION_METHODS,
                         help="the study's orientation method: thesis (compass angles + gyroscope, default) or fusion "
                              "(the fusion filter on v3 packets' raw magnetometer; the garment then sends v3)")
+    parser.add_argument("--sensor-calibration", default="full", choices=("full", "six-position", "none"),
+                        help="the fusion filter's node calibration (the thesis method is run as published): full "
+                             "(default; accelerometers, gyroscope zero rates, raw magnetometers' hard and soft iron), "
+                             "six-position (no magnetometer) or none; with --recordings any but none uses the "
+                             "calibration files loomcap simulate wrote beside them")
     parser.add_argument("--compare-methods", action="store_true",
                         help="also run the study with the other method on the same garment data (v3 packets, same "
                              "seeds) and add the section thesis method versus fusion")
@@ -1545,6 +1586,14 @@ def run(args: argparse.Namespace) -> int:
     analysis = accuracy.AnalysisParams(reference=args.reference)
     revised_analysis = replace(analysis, reference=other_reference(analysis.reference))
     method = getattr(args, "method", "thesis")
+    node_calibration = getattr(args, "sensor_calibration", "full")
+
+    def calibrated(name: str) -> bool:  # the fusion filter gets the lab's node calibration
+        return name == "fusion" and node_calibration != "none"
+
+    def sensor_calibration(name: str) -> str | None:
+        return node_calibration if calibrated(name) else None
+
     compare_methods = bool(getattr(args, "compare_methods", False))
     others = [m for m in accuracy.ORIENTATION_METHODS if m != method] if compare_methods else []
     methods: dict[str, accuracy.StudyResult] | None = None
@@ -1559,15 +1608,18 @@ def run(args: argparse.Namespace) -> int:
         if given:
             raise ConfigError(f"{', '.join(given)}: not with --recordings (the recordings' manifest fixes the "
                               "subjects, tests, seed and duration)")
-        study = analyse_recordings(args.recordings, analysis=analysis, progress=progress, method=method)
+        study = analyse_recordings(args.recordings, analysis=analysis, progress=progress, method=method,
+                                   node_calibration=calibrated(method))
         revised = (analyse_recordings(args.recordings, tests=[REFERENCE_TEST], analysis=revised_analysis,
-                                      progress=False, keep_series=False, method=method)
+                                      progress=False, keep_series=False, method=method,
+                                      node_calibration=calibrated(method))
                    if REFERENCE_TEST in study.tests else None)
         if compare_methods:
             methods = {method: study}
             for other in others:
                 methods[other] = analyse_recordings(args.recordings, analysis=analysis, progress=progress,
-                                                    keep_series=False, method=other)
+                                                    keep_series=False, method=other,
+                                                    node_calibration=calibrated(other))
     else:
         subjects = 5 if args.subjects is None else args.subjects
         tests = accuracy._parse_tests("1-8" if args.tests is None else args.tests)
@@ -1580,15 +1632,18 @@ def run(args: argparse.Namespace) -> int:
             # v3 packets: the v1 full packet's fields plus the raw magnetometer, the same data otherwise
             options["params"] = GarmentParams(packet_version=3)
         study = accuracy.run_study(subjects, tests, seed=seed, duration_s=duration, analysis=analysis,
-                                   progress=progress, keep_series=True, **options)
+                                   progress=progress, keep_series=True, sensor_calibration=sensor_calibration(method),
+                                   **options)
         revised = (accuracy.run_study(subjects, [REFERENCE_TEST], seed=seed, duration_s=duration,
-                                      analysis=revised_analysis, progress=progress, **options)
+                                      analysis=revised_analysis, progress=progress,
+                                      sensor_calibration=sensor_calibration(method), **options)
                    if REFERENCE_TEST in study.tests else None)
         if compare_methods:
             methods = {method: study}
             for other in others:
                 methods[other] = accuracy.run_study(subjects, tests, seed=seed, duration_s=duration,
                                                     analysis=analysis, progress=progress,
+                                                    sensor_calibration=sensor_calibration(other),
                                                     **{**options, "method": other})
     study = trim_series(study)
     if methods is not None:

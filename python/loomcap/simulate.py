@@ -12,6 +12,10 @@ left behind:
   stream), ``testN.c3d`` and ``testN.tsv`` (the optical capture as C3D and
   QTM TSV). Each subject wears one garment (one set of part constants and
   misalignments) through all of their tests; each test has its own noise.
+  ``OUT/SUBJECT/nodes.imucal.json`` is that garment's node calibration as
+  a lab measures it before the session (accelerometer, gyroscope zero
+  rates, the raw magnetometer's hard and soft iron; ``docs/fusion.md``),
+  which ``loomcap report --recordings`` gives the fusion filter.
 - ``--bvh FILE``: one take of motion capture, mapped onto the skeleton;
   the same four files named after the take (``--speed`` plays it faster
   or slower; ``--duration`` counts seconds of the take at its own speed).
@@ -312,6 +316,7 @@ def _run_protocol(args: argparse.Namespace, params, out: Path) -> list[dict[str,
             layout = load_layout(args.layout, skeleton=skeleton)
             garment_seed = int(np.random.SeedSequence([args.seed, subject.seed]).generate_state(1)[0])
             garment = VirtualGarment(skeleton, layout, params, seed=garment_seed)
+            calibration_file = _write_node_calibration(garment, out, out / subject.name, garment_seed)
             for test in tests:
                 trial = np.random.default_rng(np.random.SeedSequence([args.seed, subject.seed, test]))
                 motion = thesis_test(test, skeleton, subject_seed=subject.seed, duration=duration, rate=rate,
@@ -322,10 +327,26 @@ def _run_protocol(args: argparse.Namespace, params, out: Path) -> list[dict[str,
                             "seed": args.seed, "garment_seed": garment_seed, "layout": layout.name}
                 files = _write_outputs(result, out, out / subject.name, f"test{test}", metadata)
                 hub = _through_hub(args, result, out, out / subject.name, f"test{test}")
+                files["node_calibration"] = calibration_file
                 entries.append(_entry(result, files, subject=subject.name, test=test,
                                       **({"through_hub": hub} if hub else {})))
                 bar.update(duration)
     return entries
+
+
+def _write_node_calibration(garment: Any, out: Path, directory: Path, seed: int) -> str:
+    """The node calibration a lab measures before a session, written beside the
+    subject's recordings (``nodes.imucal.json``, :func:`loomcap.imucal.save_calibrations`):
+    each node's six-position take and hand-turned magnetometer take
+    (:func:`loomcap.accuracy.calibrate_sensors`, kind ``"full"``, seeded by
+    the garment seed). Returns its path relative to ``out``."""
+    from loomcap.accuracy import calibrate_sensors
+    from loomcap.imucal import save_calibrations
+
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / "nodes.imucal.json"
+    save_calibrations(path, calibrate_sensors(garment, "full", seed=seed))
+    return str(path.relative_to(out))
 
 
 def _wearer(args: argparse.Namespace):

@@ -725,12 +725,19 @@ def test_report_method_flags_reach_the_study(method_studies, calibrated, tmp_pat
               "--no-progress"]
     assert cli.main(common + ["--method", "fusion"]) == 0
     assert {c["method"] for c in calls} == {"fusion"} and all(c["params"].packet_version == 3 for c in calls)
+    assert {c["sensor_calibration"] for c in calls} == {"full"}  # the lab's node calibration by default
+    calls.clear()
+    assert cli.main(common + ["--method", "fusion", "--sensor-calibration", "none"]) == 0
+    assert {c["sensor_calibration"] for c in calls} == {None}
+    calls.clear()
     assert not (out / "methods.csv").exists()
     capsys.readouterr()
     calls.clear()
     assert cli.main(common + ["--compare-methods", "--calibration", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert [c["method"] for c in calls if c["tests"] == [1]] == ["thesis", "fusion"]
+    # the thesis method as published, the fusion filter on calibrated nodes
+    assert [c["sensor_calibration"] for c in calls if c["tests"] == [1]] == [None, "full"]
     assert all(c["params"].packet_version == 3 and c["seed"] == 5 and c["duration_s"] == 2.5 for c in calls)
     assert set(data["methods"]) == {"thesis", "fusion"}
     assert data["methods"]["fusion"] == json.loads(json.dumps(tiny["fusion"].aggregates()))
@@ -802,6 +809,16 @@ def test_recordings_with_v3_packets_compare_the_methods(simulated, simulated_v3,
     direct = accuracy.run_study(1, [1], duration_s=DURATION_S, seed=2011, progress=False, params=_v3(),
                                 method="fusion", byte_path="python")
     np.testing.assert_allclose(fusion.marker_mean_mm, direct.marker_mean_mm, atol=1e-2)
+    # the node calibration loomcap simulate wrote beside the files is the one run_study measures
+    manifest = json.loads((simulated_v3 / "manifest.json").read_text(encoding="utf-8"))
+    assert manifest["runs"][0]["files"]["node_calibration"] == "SubjectA/nodes.imucal.json"
+    calibrated = report.analyse_recordings(simulated_v3, progress=False, keep_series=False, method="fusion",
+                                           node_calibration=True)
+    assert calibrated.settings["sensor_calibration"] == "recorded"
+    direct = accuracy.run_study(1, [1], duration_s=DURATION_S, seed=2011, progress=False, params=_v3(),
+                                method="fusion", byte_path="python", sensor_calibration="full")
+    np.testing.assert_allclose(calibrated.marker_mean_mm, direct.marker_mean_mm, atol=1e-2)
+    assert not np.allclose(calibrated.marker_mean_mm, fusion.marker_mean_mm, atol=0.1)
     # the demo's report step compares the methods when the simulate step wrote v3 packets
     from loomcap import demo
 
@@ -811,6 +828,7 @@ def test_recordings_with_v3_packets_compare_the_methods(simulated, simulated_v3,
     assert "thesis method versus fusion" in capsys.readouterr().out
     rows = _read_comparison(tmp_path / "demo" / "report" / "methods.csv")
     wrist = next(r for r in rows if r["column"] == "wrist_right")
-    assert float(wrist["fusion"]) == pytest.approx(_column_means(fusion, "marker")[accuracy.MARKER_COLUMNS.index(
-        "wrist_right")], abs=6e-5)
+    # its fusion filter gets the recorded node calibration (the report's default --sensor-calibration full)
+    assert float(wrist["fusion"]) == pytest.approx(_column_means(calibrated, "marker")[
+        accuracy.MARKER_COLUMNS.index("wrist_right")], abs=6e-5)
     assert not (tmp_path / "demo" / "report" / "calibration.csv").exists()
