@@ -31,7 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.spatial.transform import Slerp
+from scipy.spatial.transform import RotationSpline, Slerp
 
 from loomcap import quaternion as quat
 from loomcap.errors import ConfigError
@@ -523,18 +523,27 @@ class Motion:
         segment → parent otherwise)."""
         return self.rotation[:, _segment_index(segment)]
 
-    def at(self, times, *, position: str = "cubic") -> Motion:
+    def at(self, times, *, position: str = "cubic", rotation: str = "spline") -> Motion:
         """The motion sampled at other times.
 
-        Rotations are interpolated by slerp between neighbouring samples;
-        the root position linearly (``position="linear"``) or by a
-        not-a-knot cubic spline (``position="cubic"``, C² continuous).
+        Rotations follow a cubic rotation spline through the samples
+        (``rotation="spline"``, :class:`scipy.spatial.transform.RotationSpline`:
+        the rotation, its angular rate and its angular acceleration are
+        continuous) or piecewise slerp between neighbouring samples
+        (``rotation="slerp"``: the angular rate is constant between samples
+        and jumps at each, so a sensor simulated on the result sees a spike
+        of acceleration at every input sample); the root position linearly
+        (``position="linear"``) or by a not-a-knot cubic spline
+        (``position="cubic"``, C² continuous). Both pass through every
+        sample; each output quaternion keeps the sign of the input sample at
+        or before it.
 
         Parameters
         ----------
         times : array_like, shape (N,)
             Strictly increasing times, s, within ``[time[0], time[-1]]``.
         position : {"cubic", "linear"}
+        rotation : {"spline", "slerp"}
 
         Returns
         -------
@@ -548,6 +557,8 @@ class Motion:
         """
         if position not in ("cubic", "linear"):
             raise ConfigError(f"position: expected 'cubic' or 'linear', got {position!r}")
+        if rotation not in ("spline", "slerp"):
+            raise ConfigError(f"rotation: expected 'spline' or 'slerp', got {rotation!r}")
         t = _float_array(times, "times")
         if t.ndim != 1 or t.shape[0] < 1:
             raise ConfigError(f"times: expected shape (N,) with N >= 1, got {t.shape}")
@@ -562,10 +573,14 @@ class Motion:
         if self.n_samples == 1:
             return Motion(t, np.repeat(self.root_position, t.shape[0], axis=0),
                           np.repeat(self.rotation, t.shape[0], axis=0))
-        rotation = np.empty((t.shape[0], len(SEGMENTS), 4))
-        for s in range(len(SEGMENTS)):
-            slerp = Slerp(self.time, quat.to_scipy(self.rotation[:, s]))
-            rotation[:, s] = quat.from_scipy(slerp(t))
+        before = np.clip(np.searchsorted(self.time, t, side="right") - 1, 0, self.n_samples - 1)
+        rotations = np.empty((t.shape[0], len(SEGMENTS), 4))
+        for s in range(len(SEGMENTS)):  # loop over segments; samples are vectorised
+            samples = quat.to_scipy(self.rotation[:, s])
+            curve = RotationSpline(self.time, samples) if rotation == "spline" else Slerp(self.time, samples)
+            out = quat.from_scipy(curve(t))
+            out[np.sum(out * self.rotation[before, s], axis=-1) < 0.0] *= -1.0  # no q / -q flips
+            rotations[:, s] = out
         if position == "cubic" and self.n_samples >= 3:
             root = CubicSpline(self.time, self.root_position, axis=0)(t)
         else:
@@ -574,16 +589,20 @@ class Motion:
             root = self.root_position[index] + u[:, None] * (
                 self.root_position[index + 1] - self.root_position[index]
             )
-        return Motion(t, root, rotation)
+        return Motion(t, root, rotations)
 
-    def resample(self, rate: float, *, position: str = "cubic") -> Motion:
-        """The motion sampled at a uniform ``rate`` (Hz) from its first
-        sample to its last (see :meth:`at`)."""
-        r = float(rate)
+    def resample(self, rate: float, *, position: str = "cubic", rotation: str = "spline") -> Motion:
+        """The motion sampled at a uniform ``rate`` (Hz), at ``time[0] + k / rate``
+        s for ``k = 0 .. floor(duration · rate)`` (see :meth:`at`)."""
+        try:
+            r = float(rate)
+        except (TypeError, ValueError):
+            raise ConfigError(f"rate: expected a rate in Hz, got {rate!r}") from None
         if not math.isfinite(r) or r <= 0.0:
             raise ConfigError(f"rate: must be a positive number of Hz, got {rate!r}")
         n = int(math.floor(self.duration * r + 1e-9)) + 1
-        return self.at(self.time[0] + np.arange(n) / r, position=position)
+        times = np.minimum(self.time[0] + np.arange(n) / r, self.time[-1])
+        return self.at(times, position=position, rotation=rotation)
 
 
 def _first(mask: np.ndarray) -> int:

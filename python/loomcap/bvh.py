@@ -1225,8 +1225,10 @@ def resample_motion(motion, rate: float):
     position a not-a-knot cubic spline (linear between two samples). Both
     pass through every input sample exactly.
 
-    Piecewise slerp (:meth:`loomcap.body.Motion.resample`) is the wrong tool
-    for a sensor simulation: its angular rate is constant between samples
+    The same as :meth:`loomcap.body.Motion.resample` with its defaults,
+    refusing a motion of one sample. Piecewise slerp (``rotation="slerp"``)
+    is the wrong tool for a sensor simulation: its angular rate is constant
+    between samples
     and jumps at each one, so a point on a segment has a velocity kink at
     every input sample and the second derivative the garment takes for its
     accelerometers and compasses has a spike of about Δv / Δt there, the
@@ -1253,37 +1255,10 @@ def resample_motion(motion, rate: float):
     loomcap.errors.ConfigError
         Not a Motion, fewer than 2 samples, or a bad rate.
     """
-    from scipy.interpolate import CubicSpline
-    from scipy.spatial.transform import RotationSpline
-
     from loomcap.body import Motion
 
     if not isinstance(motion, Motion):
         raise ConfigError(f"motion: expected a loomcap.body.Motion, got {type(motion).__name__}")
-    try:
-        target = float(rate)
-    except (TypeError, ValueError):
-        raise ConfigError(f"rate: expected a rate in Hz, got {rate!r}") from None
-    if not math.isfinite(target) or target <= 0.0:
-        raise ConfigError(f"rate: must be a positive number of Hz, got {rate!r}")
     if motion.n_samples < 2:
         raise ConfigError(f"motion: {motion.n_samples} sample cannot be resampled; it needs at least 2")
-    time = motion.time
-    n = int(math.floor(motion.duration * target + 1e-9)) + 1
-    times = np.minimum(time[0] + np.arange(n) / target, time[-1])
-    before = np.clip(np.searchsorted(time, times, side="right") - 1, 0, motion.n_samples - 1)
-    n_segments = motion.rotation.shape[1]
-    rotation = np.empty((n, n_segments, 4))
-    for s in range(n_segments):
-        q = motion.rotation[:, s]
-        spline = RotationSpline(time, Rotation.from_quat(q, scalar_first=True))
-        out = spline(times).as_quat(scalar_first=True)
-        flip = np.sum(out * q[before], axis=-1) < 0.0
-        out[flip] *= -1.0
-        rotation[:, s] = out
-    if motion.n_samples >= 3:
-        root = CubicSpline(time, motion.root_position, axis=0)(times)
-    else:
-        u = ((times - time[0]) / (time[1] - time[0]))[:, None]
-        root = motion.root_position[0] + u * (motion.root_position[1] - motion.root_position[0])
-    return Motion(times, root, rotation)
+    return motion.resample(rate, position="cubic", rotation="spline")

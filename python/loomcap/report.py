@@ -591,7 +591,8 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
             name = entry["files"].get("node_calibration")
             if name is None:
                 raise InputError(f"{root / 'manifest.json'}: {subject} test {test} lists no node calibration "
-                                 "(nodes.imucal.json); simulate again, or analyse without the node calibration")
+                                 "(nodes.imucal.json); simulate again, or analyse without it (--sensor-calibration none, "
+                                 "node_calibration=False)")
             if name not in calibrations:
                 calibrations[name] = load_calibrations(root / name)
     total = len(subjects) * len(test_numbers)

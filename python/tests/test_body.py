@@ -311,6 +311,31 @@ def test_at_slerps_rotations_and_interpolates_positions():
         motion.at([3.5])
     with pytest.raises(ConfigError, match="position"):
         motion.at([1.0], position="quadratic")
+    with pytest.raises(ConfigError, match="rotation"):
+        motion.at([1.0], rotation="squad")
+
+
+def test_at_rotation_spline_has_a_continuous_rate_where_slerp_jumps():
+    t = np.linspace(0.0, 2.0, 11)
+    angles = np.sin(2.0 * t)  # about z, rad: the rate changes at every sample
+    q = np.zeros((t.shape[0], len(SEGMENT_NAMES), 4))
+    q[..., 0] = 1.0
+    q[:, 4, 0] = np.cos(angles / 2)
+    q[:, 4, 3] = np.sin(angles / 2)
+    motion = Motion(t, np.zeros((t.shape[0], 3)), q)
+    fine = np.linspace(0.1, 1.9, 1801)
+    rates = {}
+    for method in ("spline", "slerp"):
+        out = motion.at(fine, rotation=method)
+        np.testing.assert_allclose(motion.at(t, rotation=method).rotation, q, atol=1e-12)  # through the samples
+        angle = np.unwrap(2 * np.arctan2(out.rotation[:, 4, 3], out.rotation[:, 4, 0]))
+        rates[method] = np.diff(angle) / np.diff(fine)
+    # oracle: the true rate 2 cos(2t); slerp's is constant between samples, so it jumps by ~0.2 rad/s
+    true_rate = 2.0 * np.cos(2.0 * 0.5 * (fine[1:] + fine[:-1]))
+    assert np.max(np.abs(np.diff(rates["slerp"]))) > 0.1
+    assert np.max(np.abs(np.diff(rates["spline"]))) < 0.01
+    inner = (fine[1:] > 0.4) & (fine[1:] < 1.6)  # away from the spline's free ends
+    assert np.max(np.abs(rates["spline"] - true_rate)[inner]) < 0.05
 
 
 def test_upper_arm_inward_angle(skeleton):
