@@ -92,7 +92,7 @@ __all__ = [
 #: step names of :func:`loomcap.motion.calibration_sequence`).
 STATIC_POSES: tuple[str, ...] = ("n_pose", "t_pose")
 FUNCTIONAL_STEPS: tuple[str, ...] = ("elbow_flexion", "arm_swings", "forearm_rotation", "arm_rotation",
-                                     "wrist_flexion")
+                                     "wrist_flexion", "leg_swings", "knee_flexion", "ankle_flexion")
 
 #: Standard gravity, m/s².
 GRAVITY_MPS2 = 9.80665
@@ -121,6 +121,9 @@ _JOINTS: Mapping[str, tuple[tuple[str, str, np.ndarray, str], ...]] = {
     "forearm_rotation": tuple((f"upper_arm_{s}", f"forearm_{s}", _Z, "child") for s in ("left", "right")),
     "arm_rotation": tuple(("torso", f"upper_arm_{s}", _Z, "child") for s in ("left", "right")),
     "wrist_flexion": tuple((f"forearm_{s}", f"hand_{s}", _X, "child") for s in ("left", "right")),
+    "leg_swings": tuple(("pelvis", f"thigh_{s}", _Y, "child") for s in ("left", "right")),
+    "knee_flexion": tuple((f"thigh_{s}", f"shank_{s}", _Y, "child") for s in ("left", "right")),
+    "ankle_flexion": tuple((f"shank_{s}", f"foot_{s}", _Y, "child") for s in ("left", "right")),
 }
 
 
@@ -1172,7 +1175,7 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
                      params: Any = None, analysis: Any = None, duration_s: float = 20.0, rate_hz: float = 1000.0,
                      calibration_steps: Sequence[str] | None = None, calibration_trial: int = 100,
                      thresholds: StillnessThresholds | None = None, gravity: str = "orientation",
-                     method: str = "thesis", sensor_calibration: str | None = None,
+                     method: str = "thesis", sensor_calibration: str | None = None, layout: str | None = None,
                      progress: bool | Callable[[int, int, str], Any] | None = None) -> CalibratedStudy:
     """The accuracy study with and without sensor-to-segment calibration.
 
@@ -1191,7 +1194,9 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
     subjects, tests, seed, params, analysis, duration_s, rate_hz
         As :func:`loomcap.accuracy.run_study`.
     calibration_steps : sequence of str, optional
-        Default :data:`loomcap.motion.DEFAULT_CALIBRATION`.
+        Default :data:`loomcap.motion.DEFAULT_CALIBRATION`, or
+        :data:`loomcap.motion.FULL_BODY_CALIBRATION` when the layout has
+        nodes on the legs.
     calibration_trial : int
         Recording number of the calibration take (keys its noise).
     thresholds : StillnessThresholds, optional
@@ -1207,6 +1212,11 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
         As :func:`loomcap.accuracy.run_study`: each garment's nodes first
         calibrated (:func:`loomcap.accuracy.calibrate_sensors`), the
         correction applied to the calibration take and to every test.
+    layout : str, optional
+        A built-in layout's name (:data:`loomcap.layout.BUILTIN_LAYOUTS`,
+        e.g. ``"full_body"``) or a layout file; default the upper-body
+        garment of the thesis. The optical analysis covers the arms and the
+        torso; the truth error covers every node.
     progress : bool or callable, optional
         True: a tqdm bar on stderr; a callable gets ``(done, total, label)``.
 
@@ -1215,7 +1225,14 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
     CalibratedStudy
     """
     from loomcap.garment import VirtualGarment
-    from loomcap.motion import DEFAULT_CALIBRATION, HumanVariability, calibration_sequence, thesis_test
+    from loomcap.layout import load_layout
+    from loomcap.motion import (
+        DEFAULT_CALIBRATION,
+        FULL_BODY_CALIBRATION,
+        HumanVariability,
+        calibration_sequence,
+        thesis_test,
+    )
 
     chosen, test_numbers, garment_params = accuracy.study_arguments(subjects, tests, params)
     if method not in accuracy.RUN_METHODS:
@@ -1228,7 +1245,13 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
                           f"{', '.join(c for c in accuracy.SENSOR_CALIBRATIONS if c)}, got {sensor_calibration!r}")
     analysis = accuracy.AnalysisParams() if analysis is None else analysis
     variability = HumanVariability()
-    steps = tuple(DEFAULT_CALIBRATION if calibration_steps is None else calibration_steps)
+    legs = ("thigh", "shank", "foot")
+    if calibration_steps is not None:
+        steps = tuple(calibration_steps)
+    elif layout is not None and any(node.segment.startswith(legs) for node in load_layout(layout).nodes):
+        steps = FULL_BODY_CALIBRATION
+    else:
+        steps = DEFAULT_CALIBRATION
     total = len(chosen) * (len(test_numbers) + 1)
     rows: dict[str, list[list[Any]]] = {name: [] for name in VARIANTS}
     truth_rows: dict[str, list[list[np.ndarray]]] = {name: [] for name in VARIANTS}
@@ -1239,7 +1262,8 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
         for subject in chosen:
             skeleton = subject.skeleton()
             garment_seed = int(np.random.SeedSequence([seed, subject.seed]).generate_state(1)[0])
-            garment = VirtualGarment(skeleton, None, garment_params, seed=garment_seed)
+            wearer_layout = None if layout is None else load_layout(layout, skeleton=skeleton)
+            garment = VirtualGarment(skeleton, wearer_layout, garment_params, seed=garment_seed)
             nominal = {node.name: node.mounting for node in garment.layout.nodes}
             node_calibration = accuracy.calibrate_sensors(garment, sensor_calibration, seed=garment_seed)
             take_rng = np.random.default_rng(np.random.SeedSequence([seed, subject.seed, calibration_trial]))
@@ -1288,7 +1312,7 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
                 report(done, total, f"{subject.name} test {test}")
     settings = {"seed": int(seed), "duration_s": float(duration_s), "rate_hz": float(rate_hz),
                 "calibration_steps": list(steps), "calibration_trial": int(calibration_trial), "gravity": gravity,
-                "method": method, "sensor_calibration": sensor_calibration,
+                "method": method, "sensor_calibration": sensor_calibration, "layout": garment.layout.name,
                 "analysis": analysis.to_dict(), "garment": garment_params.as_dict()}
     studies = {name: accuracy.StudyResult.from_results([s.name for s in chosen], test_numbers, rows[name], settings)
                for name in VARIANTS}
@@ -1307,6 +1331,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tests", default="1-8", help="test numbers, e.g. 1,3-5 (default 1-8)")
     parser.add_argument("--seed", type=int, default=2011, help="study seed (default 2011)")
     parser.add_argument("--duration", type=float, default=20.0, help="seconds per test (default 20)")
+    parser.add_argument("--layout", default=None, help="garment layout: upper_body (default), full_body (the "
+                                                         "leg steps join the calibration take) or a layout file")
     parser.add_argument("--save", metavar="DIR", help="write each subject's calibration as DIR/<subject>.json")
     parser.add_argument("--out", help="write the full result as JSON to this file")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -1318,7 +1344,7 @@ def run(args: argparse.Namespace) -> int:
     from loomcap.files import atomic_open
 
     study = calibrated_study(args.subjects, accuracy._parse_tests(args.tests), seed=args.seed, duration_s=args.duration,
-                             progress=not args.no_progress)
+                             layout=args.layout, progress=not args.no_progress)
     if args.save:
         folder = Path(args.save)
         folder.mkdir(parents=True, exist_ok=True)

@@ -58,6 +58,7 @@ __all__ = [
     "thesis_session",
     "CALIBRATION_STEPS",
     "DEFAULT_CALIBRATION",
+    "FULL_BODY_CALIBRATION",
     "CalibrationTake",
     "calibration_sequence",
 ]
@@ -1025,12 +1026,20 @@ def thesis_session(
 #: externally about their long axes), ``wrist_flexion`` (arms hanging, the
 #: hands flexing toward the palms and extending).
 CALIBRATION_STEPS: tuple[str, ...] = ("n_pose", "t_pose", "arm_swings", "elbow_flexion", "forearm_rotation",
-                                      "arm_rotation", "wrist_flexion")
+                                      "arm_rotation", "wrist_flexion", "leg_swings", "knee_flexion",
+                                      "ankle_flexion")
 
 #: The default sequence: an N-pose held 5 s, then elbow flexions, forearm
 #: rotations, arm swings, upper-arm rotations and wrist flexions, two cycles each.
 DEFAULT_CALIBRATION: tuple[str, ...] = ("n_pose", "elbow_flexion", "forearm_rotation", "arm_swings",
                                         "arm_rotation", "wrist_flexion")
+
+#: The sequence for a garment with trousers: the default one, then knee and
+#: ankle flexions, one leg at a time, two cycles each. ``leg_swings`` is not
+#: in it: on the loose trousers the swing's axis, seen by the thigh node,
+#: tilts with the cloth and leaves the thighs worse than the N-pose alone
+#: (``docs/calibration.md``).
+FULL_BODY_CALIBRATION: tuple[str, ...] = DEFAULT_CALIBRATION + ("knee_flexion", "ankle_flexion")
 
 
 class CalibrationTake(NamedTuple):
@@ -1056,6 +1065,14 @@ class CalibrationTake(NamedTuple):
                 return start, end
         raise ConfigError(f"step: the take has no {step!r} step (steps: "
                           f"{', '.join(name for name, _, _ in self.steps)})")
+
+
+# leg step -> (segment kind, (first, second) flexion angles in degrees)
+_LEG_STEPS: Mapping[str, tuple[str, tuple[float, float]]] = {
+    "leg_swings": ("thigh", (35.0, -20.0)),
+    "knee_flexion": ("shank", (90.0, 0.0)),
+    "ankle_flexion": ("foot", (20.0, -30.0)),
+}
 
 
 def calibration_sequence(
@@ -1096,7 +1113,14 @@ def calibration_sequence(
       and externally about their long axes;
     - ``wrist_flexion``: ``cycles`` flexions of both wrists 50° toward the
       palm and 50° of extension, arms hanging, 1.6 s per cycle; then 1 s
-      still.
+      still;
+    - ``leg_swings``, ``knee_flexion``, ``ankle_flexion``: one leg at a time
+      (the left, then the right, 1.2 s each, ``cycles`` times; then 1 s
+      still): the straight leg swung about the hip from 35° of flexion to
+      20° of extension; the knee flexed to 90° (the heel toward the
+      buttock, the thigh hanging); the ankle from 20° of dorsiflexion to 30°
+      of plantar flexion. The pelvis stays where it is (the model has no
+      ground contact).
 
     Parameters
     ----------
@@ -1251,6 +1275,19 @@ def calibration_sequence(
                                 first = first.with_rotation(f"hand_{side}", flexed)
                             else:
                                 second = second.with_rotation(f"hand_{side}", flexed)
+                elif step in _LEG_STEPS:
+                    part, (up, down) = _LEG_STEPS[step]
+                    for side in ("left", "right"):  # one leg after the other
+                        segment = f"{part}_{side}"
+                        i = SEGMENT_INDEX[segment]
+                        for angle in (deg(up) + extra, deg(down) - extra * (down != 0.0)):
+                            moved = base.with_rotation(segment, quat.multiply(
+                                joint_rotation(segment, flexion=angle), base.rotation[i]))
+                            add(now + period / 4.0, moved)
+                            now += period / 4.0
+                        add(now + period / 4.0, base)
+                        now += period / 4.0
+                    continue
                 else:
                     bent = deg(100.0) + extra
                     first = base

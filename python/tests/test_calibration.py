@@ -383,3 +383,28 @@ def test_truth_method_is_the_simulators_node_orientations():
         np.testing.assert_array_equal(nodes.quaternions[:, column],
                                       run.truth.node_orientation[:, run.node_names.index(name)])
     np.testing.assert_allclose(np.diff(nodes.time_s), 1.0 / run.samples.sync_rate_hz)
+
+
+def test_full_body_take_calibrates_the_knees_and_ankles():
+    from loomcap.motion import FULL_BODY_CALIBRATION
+
+    study = cal.calibrated_study(["A"], [1], duration_s=4.0, rate_hz=500.0, layout="full_body")
+    assert study.settings["calibration_steps"] == list(FULL_BODY_CALIBRATION)
+    assert study.settings["layout"] == "full_body"
+    names = study.node_names
+    shanks = [names.index(n) for n in ("shank_left", "shank_right")]
+    truth = study.truth_error_deg
+    # oracle: the simulator's true segment orientations; the knee axis fixes the shank's turn
+    # about its long axis that gravity in the N-pose cannot see
+    assert truth["functional"][0, 0, shanks].mean() < truth["static"][0, 0, shanks].mean() - 1.0
+    take = calibration_sequence(SKELETON, FULL_BODY_CALIBRATION, subject_seed=SUBJECT.seed, rate=200.0)
+    assert [s for s, _, _ in take.steps][-2:] == ["knee_flexion", "ankle_flexion"]
+    # the knee flexes to about 90 degrees and the left leg moves before the right
+    from loomcap.body import SEGMENT_INDEX
+
+    start, end = take.window("knee_flexion")
+    inside = (take.motion.time >= start) & (take.motion.time <= end)
+    angle = {side: quat.angle_between(take.motion.rotation[inside, SEGMENT_INDEX[f"shank_{side}"]],
+                                      np.array([1.0, 0.0, 0.0, 0.0]), degrees=True) for side in ("left", "right")}
+    assert 80.0 < angle["left"].max() < 100.0 and 80.0 < angle["right"].max() < 100.0
+    assert np.argmax(angle["left"]) < np.argmax(angle["right"])
