@@ -159,6 +159,16 @@ def test_calibrations_save_and_load(tmp_path):
         imucal.load_calibrations(bad)
 
 
+def _fusion_error_deg(run, calibrations) -> float:
+    """Mean angle (deg) of the fusion path's node orientations from the simulator's truth, second half."""
+    nodes = acc.node_orientations_from_run(run, method="fusion", sensor_calibration=calibrations)
+    order = [run.node_names.index(name) for name in nodes.names]
+    truth = run.truth.node_orientation[:, order][: nodes.quaternions.shape[0]]
+    late = slice(nodes.quaternions.shape[0] // 2, None)
+    error = quat.angle_between(nodes.quaternions[late].reshape(-1, 4), truth[late].reshape(-1, 4), degrees=True)
+    return float(np.mean(error))
+
+
 def test_calibrated_fusion_path_is_closer_to_the_truth():
     motion = thesis_test(1, SKELETON, subject_seed=SUBJECT.seed, duration=6.0, rate=250.0,
                          rng=np.random.default_rng(8))
@@ -166,14 +176,7 @@ def test_calibrated_fusion_path_is_closer_to_the_truth():
     run = garment.run(motion)
     calibrations = imucal.calibrate_garment(garment, seed=3)
     assert sorted(calibrations) == sorted(run.node_ids)
-    errors = []
-    for calibration in (None, calibrations):
-        nodes = acc.node_orientations_from_run(run, method="fusion", sensor_calibration=calibration)
-        order = [run.node_names.index(name) for name in nodes.names]
-        truth = run.truth.node_orientation[:, order][: nodes.quaternions.shape[0]]
-        late = slice(nodes.quaternions.shape[0] // 2, None)
-        error = quat.angle_between(nodes.quaternions[late].reshape(-1, 4), truth[late].reshape(-1, 4), degrees=True)
-        errors.append(float(np.mean(error)))
+    errors = [_fusion_error_deg(run, calibration) for calibration in (None, calibrations)]
     # oracle: the simulator's true node orientations (measured: 9.8 deg uncalibrated, 5.4 deg calibrated)
     assert errors[1] < errors[0] - 2.0, errors
     with pytest.raises(ConfigError, match=r"no calibration for node 0x"):
@@ -281,12 +284,7 @@ def test_full_calibration_corrects_the_fusion_heading_of_badly_ironed_nodes():
     for kind in ("six-position", "full"):
         calibrations = acc.calibrate_sensors(garment, kind, seed=5)
         assert all(c.magnetometer_calibrated == (kind == "full") for c in calibrations.values())
-        nodes = acc.node_orientations_from_run(run, method="fusion", sensor_calibration=calibrations)
-        order = [run.node_names.index(name) for name in nodes.names]
-        truth = run.truth.node_orientation[:, order][: nodes.quaternions.shape[0]]
-        late = slice(nodes.quaternions.shape[0] // 2, None)
-        error = quat.angle_between(nodes.quaternions[late].reshape(-1, 4), truth[late].reshape(-1, 4), degrees=True)
-        errors.append(float(np.mean(error)))
+        errors.append(_fusion_error_deg(run, calibrations))
     # oracle: the simulator's true node orientations (measured: 30.2 deg with the inertial calibration
     # alone, 1.3 deg with the magnetometer's too)
     assert errors[0] > 10.0 and errors[1] < 3.0, errors
