@@ -550,15 +550,15 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
     params = accuracy.AnalysisParams() if analysis is None else analysis
     if not isinstance(params, accuracy.AnalysisParams):
         raise InputError(f"analysis: expected AnalysisParams, got {type(params).__name__}")
-    if method not in accuracy.ORIENTATION_METHODS:
-        raise ConfigError(f"method: expected one of {', '.join(accuracy.ORIENTATION_METHODS)}, got {method!r}")
+    if method not in accuracy.RUN_METHODS:
+        raise ConfigError(f"method: expected one of {', '.join(accuracy.RUN_METHODS)}, got {method!r}")
     garment = manifest.get("params") if isinstance(manifest.get("params"), dict) else {}
     version = garment.get("packet_version", 1)
     if method == "fusion" and version != 3:
         raise InputError(f"{root / 'manifest.json'}: packet version {version!r}: the fusion method needs v3 packets "
                          "(the raw magnetometer): loomcap simulate --packet-version 3")
     options: dict[str, Any] = {}
-    if method != "thesis":
+    if method == "fusion":
         from loomcap.garment import GarmentParams
 
         declination = garment.get("declination", GarmentParams().declination)
@@ -611,8 +611,11 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
                 node_options = dict(options)
                 if node_calibration:
                     node_options["sensor_calibration"] = calibrations[files["node_calibration"]]
-                orientations = accuracy.node_orientations_from_bridge(bridge, sync_rate_hz=recording.sync_rate_hz,
-                                                                      names=names, **node_options)
+                if method == "truth":
+                    orientations = _recorded_truth(recording)
+                else:
+                    orientations = accuracy.node_orientations_from_bridge(
+                        bridge, sync_rate_hz=recording.sync_rate_hz, names=names, **node_options)
                 mapping = compare.recording_mapping(recording)
                 if "c3d" in files:
                     optical: Any = compare.read_optical(root / files["c3d"])
@@ -636,6 +639,20 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
     if node_calibration:
         settings["sensor_calibration"] = "recorded"
     return accuracy.StudyResult.from_results(subjects, test_numbers, rows, settings)
+
+
+def _recorded_truth(recording: Any) -> accuracy.NodeOrientations:
+    """The simulator's true node orientations a recording carries
+    (``truth/node_orientation``, q_node→W, W NED with true north) as
+    :func:`loomcap.accuracy.node_orientations_from_run` gives them for
+    ``method="truth"``: nodes in ascending ID order, sample k at k / rate."""
+    q = recording.truth.get("node_orientation")
+    if q is None:
+        raise InputError(f"{recording.path}: no truth/node_orientation: the floor needs a simulated recording")
+    q = np.asarray(q, dtype=float)
+    order = np.argsort(np.asarray(recording.node_ids))
+    return accuracy.NodeOrientations(time_s=np.arange(q.shape[0]) / float(recording.sync_rate_hz),
+                                     names=tuple(recording.node_names[i] for i in order), quaternions=q[:, order])
 
 
 # --------------------------------------------------------------------------
@@ -1146,7 +1163,8 @@ METHODS_FIGURE = "fig_methods.png"
 CALIBRATION_FIGURE = "fig_calibration.png"
 
 _METHOD_LABELS = {"thesis": "thesis method (compass angles + gyroscope)",
-                  "fusion": "fusion filter (gyroscope, accelerometer, raw magnetometer)"}
+                  "fusion": "fusion filter (gyroscope, accelerometer, raw magnetometer)",
+                  "truth": "floor: the simulator's true node orientations"}
 _CALIBRATION_LABELS = {"thesis": "uncalibrated (thesis method)", "static": "static pose",
                        "functional": "functional (default)", "heading_joints": "heading along the joints",
                        "heading_static": "heading from the static pose"}
@@ -1161,6 +1179,9 @@ def _methods_text(studies: Mapping[str, accuracy.StudyResult]) -> str:
             + ") with each orientation method per node. The garment sends v3 packets: the v1 full packet's fields "
               "(which the thesis method reads) plus the raw magnetometer (which the fusion filter reads). "
             + _calibration_note(studies)
+            + ("The truth column is the simulator's true node orientations through the same analysis: the "
+               "floor that the loose garment and the markers leave whatever the method. " if "truth" in studies
+               else "")
             + "Per column the mean of the test means, flagged tests left out; each kind's last row is the mean "
               "over its columns. Marker distances mm, angles deg.")
 
@@ -1168,6 +1189,8 @@ def _methods_text(studies: Mapping[str, accuracy.StudyResult]) -> str:
 def _calibration_note(studies: Mapping[str, accuracy.StudyResult]) -> str:
     notes = []
     for name, study in studies.items():
+        if name == "truth":
+            continue
         kind = study.settings.get("sensor_calibration")
         if kind:
             notes.append(f"the {name} method's nodes calibrated as a lab would before the session ({kind}: "
@@ -1596,7 +1619,8 @@ def run(args: argparse.Namespace) -> int:
         return node_calibration if calibrated(name) else None
 
     compare_methods = bool(getattr(args, "compare_methods", False))
-    others = [m for m in accuracy.ORIENTATION_METHODS if m != method] if compare_methods else []
+    # the other method, then the floor of the simulator's true node orientations
+    others = [m for m in accuracy.RUN_METHODS if m != method] if compare_methods else []
     methods: dict[str, accuracy.StudyResult] | None = None
     if args.ablation and method != "thesis":
         raise ConfigError(f"--ablation: the ablation runs the thesis method; not with --method {method}")

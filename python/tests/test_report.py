@@ -710,7 +710,8 @@ def test_report_method_flags_reach_the_study(method_studies, calibrated, tmp_pat
 
     def fake_study(subjects, tests, **kwargs):
         calls.append({"subjects": subjects, "tests": list(tests), **kwargs})
-        return tiny[kwargs.get("method", "thesis")]
+        method = kwargs.get("method", "thesis")
+        return tiny["thesis" if method == "truth" else method]
 
     cal_calls: list[tuple] = []
 
@@ -735,11 +736,11 @@ def test_report_method_flags_reach_the_study(method_studies, calibrated, tmp_pat
     calls.clear()
     assert cli.main(common + ["--compare-methods", "--calibration", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert [c["method"] for c in calls if c["tests"] == [1]] == ["thesis", "fusion"]
-    # the thesis method as published, the fusion filter on calibrated nodes
-    assert [c["sensor_calibration"] for c in calls if c["tests"] == [1]] == [None, "full"]
+    assert [c["method"] for c in calls if c["tests"] == [1]] == ["thesis", "fusion", "truth"]
+    # the thesis method as published, the fusion filter on calibrated nodes, the floor
+    assert [c["sensor_calibration"] for c in calls if c["tests"] == [1]] == [None, "full", None]
     assert all(c["params"].packet_version == 3 and c["seed"] == 5 and c["duration_s"] == 2.5 for c in calls)
-    assert set(data["methods"]) == {"thesis", "fusion"}
+    assert set(data["methods"]) == {"thesis", "fusion", "truth"}
     assert data["methods"]["fusion"] == json.loads(json.dumps(tiny["fusion"].aggregates()))
     subjects, tests, options = cal_calls[0]
     assert subjects == list(tiny["thesis"].subjects) and tests == [1]
@@ -819,6 +820,13 @@ def test_recordings_with_v3_packets_compare_the_methods(simulated, simulated_v3,
                                 method="fusion", byte_path="python", sensor_calibration="full")
     np.testing.assert_allclose(calibrated.marker_mean_mm, direct.marker_mean_mm, atol=1e-2)
     assert not np.allclose(calibrated.marker_mean_mm, fusion.marker_mean_mm, atol=0.1)
+    # the floor: the recordings' own truth through the same analysis, as run_study's truth method
+    floor = report.analyse_recordings(simulated_v3, progress=False, keep_series=False, method="truth")
+    direct = accuracy.run_study(1, [1], duration_s=DURATION_S, seed=2011, progress=False, params=_v3(),
+                                method="truth", byte_path="python")
+    np.testing.assert_allclose(floor.segment_mean_deg, direct.segment_mean_deg, atol=1e-3)
+    for study in (thesis, calibrated):
+        assert np.nanmean(floor.segment_mean_deg) < np.nanmean(study.segment_mean_deg)
     # the demo's report step compares the methods when the simulate step wrote v3 packets
     from loomcap import demo
 
@@ -830,5 +838,7 @@ def test_recordings_with_v3_packets_compare_the_methods(simulated, simulated_v3,
     wrist = next(r for r in rows if r["column"] == "wrist_right")
     # its fusion filter gets the recorded node calibration (the report's default --sensor-calibration full)
     assert float(wrist["fusion"]) == pytest.approx(_column_means(calibrated, "marker")[
+        accuracy.MARKER_COLUMNS.index("wrist_right")], abs=6e-5)
+    assert float(wrist["truth"]) == pytest.approx(_column_means(floor, "marker")[
         accuracy.MARKER_COLUMNS.index("wrist_right")], abs=6e-5)
     assert not (tmp_path / "demo" / "report" / "calibration.csv").exists()
