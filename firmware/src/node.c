@@ -22,6 +22,7 @@ lc_node_settings lc_node_default_settings(uint8_t id)
     settings.filter = LC_NODE_FILTER_THESIS;
     settings.fusion = lc_fusion_default_params();
     settings.declination_rad = 0.0;
+    settings.calibration = lc_node_calibration_identity();
     return settings;
 }
 
@@ -43,6 +44,7 @@ lc_status lc_node_settings_validate(const lc_node_settings *settings)
     if (settings->max_write_attempts == 0) return LC_ERR_CONFIG;
     if (!isfinite(settings->sync_rate_hz) || !(settings->sync_rate_hz > 0.0)) return LC_ERR_CONFIG;
     if (lc_node_scales_validate(&settings->scales) != LC_OK) return LC_ERR_CONFIG;
+    if (lc_node_calibration_validate(&settings->calibration) != LC_OK) return LC_ERR_CONFIG;
     if (settings->thesis.integration != LC_THESIS_TRAPEZOIDAL &&
         settings->thesis.integration != LC_THESIS_PLAIN_APPEND)
         return LC_ERR_CONFIG;
@@ -156,6 +158,9 @@ static lc_status node_build_packet(const lc_node_settings *settings, lc_node_sta
         lc_imu_sample si;
         status = lc_onbody_to_si(&raw, &settings->scales, &si);
         if (status != LC_OK) return status;
+        /* The calibrated samples feed the method only; the packet is built from si as read. */
+        double rate[3];
+        lc_node_calibration_apply_gyroscope(&settings->calibration, si.gyroscope, rate);
         lc_thesis_state next = state->thesis;
         lc_fusion_state next_fusion = state->fusion;
         lc_quat q;
@@ -163,8 +168,11 @@ static lc_status node_build_packet(const lc_node_settings *settings, lc_node_sta
             double field[3];
             for (int i = 0; i < 3; i++)
                 field[i] = (double)state->magnetometer[i] * LC_MAGNETOMETER_UT_PER_COUNT;
+            lc_node_calibration_apply_magnetometer(&settings->calibration, field, field);
+            double force[3];
+            lc_node_calibration_apply_accelerometer(&settings->calibration, si.accelerometer, force);
             lc_quat q_magnetic;
-            status = lc_fusion_update(&settings->fusion, &next_fusion, si.gyroscope, si.accelerometer, field,
+            status = lc_fusion_update(&settings->fusion, &next_fusion, rate, force, field,
                                       1.0 / settings->sync_rate_hz, &q_magnetic);
             if (status != LC_OK) return status;
             double half = 0.5 * settings->declination_rad;
@@ -174,7 +182,7 @@ static lc_status node_build_packet(const lc_node_settings *settings, lc_node_sta
             double hpr[3] = {si.heading, si.pitch, si.roll};
             /* Before the first new reading the node starts from the one held. */
             bool use_compass = compass.is_new || !state->thesis.orientation_known;
-            status = lc_thesis_update(&settings->thesis, &next, si.gyroscope, use_compass ? hpr : NULL,
+            status = lc_thesis_update(&settings->thesis, &next, rate, use_compass ? hpr : NULL,
                                       1.0 / settings->sync_rate_hz, &q);
             if (status != LC_OK) return status;
         }

@@ -365,6 +365,25 @@ static void test_v3_packets(void)
     CHECK_EQ_INT(board.magnetometer_reads, 2); /* only on the new readings */
 }
 
+/* One pulse of a node lying still, with noise: gyroscope codes in
+ * [gyro_low, gyro_high], accelerometer x and y within +-accel_xy counts and z
+ * near -1 g, a new compass reading (and raw magnetometer, also copied in uT
+ * to held) on every tenth pulse from pulse 3 and on pulse 0. */
+static void draw_still_board(mock_board *board, int pulse, int gyro_low, int gyro_high, int accel_xy, double held[3])
+{
+    for (int i = 0; i < 3; i++) board->gyroscope[i] = (uint16_t)lc_test_random_range(gyro_low, gyro_high);
+    board->accelerometer[0] = (int16_t)lc_test_random_range(-accel_xy, accel_xy);
+    board->accelerometer[1] = (int16_t)lc_test_random_range(-accel_xy, accel_xy);
+    board->accelerometer[2] = (int16_t)lc_test_random_range(-266, -246);
+    board->compass.is_new = pulse % 10 == 3;
+    if (board->compass.is_new || pulse == 0) {
+        board->magnetometer[0] = (int16_t)lc_test_random_range(190, 210);
+        board->magnetometer[1] = (int16_t)lc_test_random_range(-10, 10);
+        board->magnetometer[2] = (int16_t)lc_test_random_range(440, 460);
+        for (int i = 0; i < 3; i++) held[i] = board->magnetometer[i] * LC_MAGNETOMETER_UT_PER_COUNT;
+    }
+}
+
 /* Version 2 with the fusion filter: exactly lc_fusion_update on the counts in SI. */
 static void test_v2_fusion(void)
 {
@@ -387,17 +406,7 @@ static void test_v2_fusion(void)
     int max_error = 0;
     double held[3] = {0.0, 0.0, 0.0};
     for (int pulse = 0; pulse < 300; pulse++) {
-        for (int i = 0; i < 3; i++) board.gyroscope[i] = (uint16_t)lc_test_random_range(370, 394);
-        board.accelerometer[0] = (int16_t)lc_test_random_range(-20, 20);
-        board.accelerometer[1] = (int16_t)lc_test_random_range(-20, 20);
-        board.accelerometer[2] = (int16_t)lc_test_random_range(-266, -246);
-        board.compass.is_new = pulse % 10 == 3;
-        if (board.compass.is_new || pulse == 0) {
-            board.magnetometer[0] = (int16_t)lc_test_random_range(190, 210);
-            board.magnetometer[1] = (int16_t)lc_test_random_range(-10, 10);
-            board.magnetometer[2] = (int16_t)lc_test_random_range(440, 460);
-            for (int i = 0; i < 3; i++) held[i] = board.magnetometer[i] * 0.1;
-        }
+        draw_still_board(&board, pulse, 370, 394, 20, held);
         uint8_t sync[2] = {0x15, (uint8_t)pulse};
         board.writes = 0;
         CHECK_EQ_INT(lc_node_on_sync(&settings, &state, &hal, sync, 2), LC_OK);
@@ -429,6 +438,114 @@ static void test_v2_fusion(void)
     CHECK_EQ_INT(lc_node_init(&settings, &state, &hal), LC_ERR_ARGUMENT);
     settings.filter = (lc_node_filter)7;
     CHECK_EQ_INT(lc_node_settings_validate(&settings), LC_ERR_CONFIG);
+}
+
+/* A node calibration (node_calibration.h) held in the settings changes the v2
+ * quaternion exactly as the core's apply functions and filter on the host do;
+ * the identity (the default) changes nothing. Both filters. */
+static lc_node_calibration lab_calibration(void)
+{
+    lc_node_calibration c = lc_node_calibration_identity();
+    const double offset[3] = {0.35, -0.4, 0.6}, gain[3] = {1.02, 0.97, 1.01};
+    const double zero[3] = {0.015, -0.01, 0.02}, iron[3] = {4.0, -3.0, 2.5};
+    const double correction[9] = {1.05, 0.02, 0.0, 0.02, 0.96, 0.01, 0.0, 0.01, 1.0};
+    memcpy(c.accelerometer_offset, offset, sizeof offset);
+    memcpy(c.accelerometer_gain, gain, sizeof gain);
+    memcpy(c.gyroscope_zero, zero, sizeof zero);
+    memcpy(c.magnetometer_offset, iron, sizeof iron);
+    memcpy(c.magnetometer_correction, correction, sizeof correction);
+    return c;
+}
+
+static void test_v2_calibration(lc_node_filter filter)
+{
+    mock_board board;
+    memset(&board, 0, sizeof board);
+    board.compass.heading = 450;
+    board.compass.pitch = 20;
+    board.compass.roll = -35;
+    lc_node_hal hal = mock_hal(&board);
+    hal.read_magnetometer = mock_read_magnetometer;
+    lc_node_settings plain = lc_node_default_settings(0x32);
+    plain.version = LC_NODE_PACKET_V2;
+    plain.filter = filter;
+    plain.sync_rate_hz = 100.0;
+    lc_node_calibration identity = lc_node_calibration_identity();
+    CHECK(memcmp(&plain.calibration, &identity, sizeof identity) == 0); /* the default */
+    lc_node_settings calibrated = plain;
+    calibrated.calibration = lab_calibration();
+    lc_node_state plain_state, calibrated_state;
+    CHECK_EQ_INT(lc_node_init(&plain, &plain_state, &hal), LC_OK);
+    CHECK_EQ_INT(lc_node_init(&calibrated, &calibrated_state, &hal), LC_OK);
+    lc_fusion_state fusion;
+    CHECK_EQ_INT(lc_fusion_init(&fusion), LC_OK);
+    lc_thesis_state thesis;
+    CHECK_EQ_INT(lc_thesis_init(&thesis), LC_OK);
+    lc_fusion_params params = lc_fusion_default_params();
+    lc_thesis_settings thesis_settings = lc_thesis_default_settings();
+    lc_node_scales scales = lc_node_scales_default();
+    lc_test_seed(91);
+    int max_error = 0, max_change = 0;
+    double held[3] = {0.0, 0.0, 0.0};
+    for (int pulse = 0; pulse < 300; pulse++) {
+        draw_still_board(&board, pulse, 372, 392, 30, held);
+        uint8_t sync[2] = {0x15, (uint8_t)pulse};
+        board.writes = 0;
+        CHECK_EQ_INT(lc_node_on_sync(&plain, &plain_state, &hal, sync, 2), LC_OK);
+        CHECK_EQ_INT(lc_node_poll(&plain, &plain_state, &hal), LC_OK);
+        CHECK_EQ_INT(lc_node_on_sync(&calibrated, &calibrated_state, &hal, sync, 2), LC_OK);
+        CHECK_EQ_INT(lc_node_poll(&calibrated, &calibrated_state, &hal), LC_OK);
+        CHECK_EQ_INT(board.writes, 2);
+        /* The host: the packet's counts to SI, the core's calibration, the filter. */
+        lc_onbody_packet raw;
+        memset(&raw, 0, sizeof raw);
+        raw.kind = LC_ONBODY_V1_FULL;
+        raw.id = 0x32;
+        memcpy(raw.accelerometer, board.accelerometer, sizeof raw.accelerometer);
+        memcpy(raw.gyroscope, board.gyroscope, sizeof raw.gyroscope);
+        raw.heading = board.compass.heading;
+        raw.pitch = board.compass.pitch;
+        raw.roll = board.compass.roll;
+        lc_imu_sample si;
+        CHECK_EQ_INT(lc_onbody_to_si(&raw, &scales, &si), LC_OK);
+        lc_node_calibration c = lab_calibration();
+        double rate[3], force[3], field[3];
+        lc_node_calibration_apply_gyroscope(&c, si.gyroscope, rate);
+        lc_node_calibration_apply_accelerometer(&c, si.accelerometer, force);
+        lc_node_calibration_apply_magnetometer(&c, held, field);
+        lc_quat q;
+        if (filter == LC_NODE_FILTER_FUSION) {
+            CHECK_EQ_INT(lc_fusion_update(&params, &fusion, rate, force, field, 0.01, &q), LC_OK);
+        } else {
+            double hpr[3] = {si.heading, si.pitch, si.roll};
+            bool use = board.compass.is_new || !thesis.orientation_known;
+            CHECK_EQ_INT(lc_thesis_update(&thesis_settings, &thesis, rate, use ? hpr : NULL, 0.01, &q), LC_OK);
+        }
+        double expected[4] = {q.w, q.x, q.y, q.z};
+        for (int i = 0; i < 4; i++) {
+            const uint8_t *a = board.write_data[0], *b = board.write_data[1];
+            int sent_plain = (int16_t)((a[1 + 2 * i] << 8) | a[2 + 2 * i]);
+            int sent = (int16_t)((b[1 + 2 * i] << 8) | b[2 + 2 * i]);
+            int error = abs(sent - (int)lround(expected[i] * 16384.0));
+            if (error > max_error) max_error = error;
+            if (abs(sent - sent_plain) > max_change) max_change = abs(sent - sent_plain);
+        }
+        /* The accelerometer goes out as read by both nodes. */
+        CHECK(memcmp(board.write_data[0] + 9, board.write_data[1] + 9, 6) == 0);
+    }
+    CHECK(max_error <= 1);
+    /* The calibration moved the orientation by more than the Q14 resolution (measured: 3029
+     * counts with the fusion filter; 14 with the thesis method, whose compass resets the
+     * heading, pitch and roll every 10 pulses, leaving the gyroscope zero rates 9 pulses). */
+    CHECK(max_change > (filter == LC_NODE_FILTER_FUSION ? 500 : 5));
+    CHECK_EQ_INT(calibrated_state.counters.v2_packets, 300);
+    /* A calibration validate refuses is refused by the settings. */
+    calibrated.calibration.accelerometer_gain[1] = 0.0;
+    CHECK_EQ_INT(lc_node_settings_validate(&calibrated), LC_ERR_CONFIG);
+    CHECK_EQ_INT(lc_node_init(&calibrated, &calibrated_state, &hal), LC_ERR_CONFIG);
+    calibrated.calibration = lab_calibration();
+    calibrated.calibration.magnetometer_correction[4] = NAN;
+    CHECK_EQ_INT(lc_node_settings_validate(&calibrated), LC_ERR_CONFIG);
 }
 
 typedef struct mock_timer_board {
@@ -500,6 +617,8 @@ int main(void)
     test_v2_quaternion();
     test_v3_packets();
     test_v2_fusion();
+    test_v2_calibration(LC_NODE_FILTER_FUSION);
+    test_v2_calibration(LC_NODE_FILTER_THESIS);
     test_sync_timer();
     return lc_test_finish("test_node");
 }

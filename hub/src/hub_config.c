@@ -138,6 +138,47 @@ static lc_status refuse(lc_hub_scales_problem *problem, size_t column, const cha
     return status;
 }
 
+/* Splits line[0..length) into blank-separated fields up to a '#', at most
+ * max_fields (starts/lengths hold max_fields entries); never reads past
+ * length. LC_NEED_MORE for a line with no field (blank or comment). */
+static lc_status split_fields(const char *line, size_t length, size_t *starts, size_t *lengths, size_t max_fields,
+                              size_t *fields, const char *too_many, lc_hub_scales_problem *problem)
+{
+    size_t count = 0;
+    size_t i = 0;
+    while (i < length && line[i] != '#') {
+        if (is_blank(line[i])) {
+            i++;
+            continue;
+        }
+        size_t start = i;
+        while (i < length && line[i] != '#' && !is_blank(line[i])) i++;
+        if (count == max_fields) return refuse(problem, start + 1, too_many, LC_ERR_CONFIG);
+        starts[count] = start;
+        lengths[count] = i - start;
+        count++;
+    }
+    *fields = count;
+    return count == 0 ? LC_NEED_MORE : LC_OK;
+}
+
+/* The NODE field of a scales or calibration line: an ID, or 'default' / '*'. */
+static lc_status parse_target(const char *node, size_t length, lc_hub_scales_target *target, uint8_t *id,
+                              lc_hub_scales_problem *problem)
+{
+    if ((length == 7 && memcmp(node, "default", 7) == 0) || (length == 1 && node[0] == '*')) {
+        *target = LC_HUB_SCALES_DEFAULT;
+        return LC_OK;
+    }
+    lc_status status = parse_node_id(node, length, id);
+    if (status == LC_ERR_RANGE) return refuse(problem, 1, "node ID outside 0x09..0x77", LC_ERR_RANGE);
+    if (status != LC_OK) {
+        return refuse(problem, 1, "node is not an ID (0x.. or decimal), 'default' or '*'", LC_ERR_CONFIG);
+    }
+    *target = LC_HUB_SCALES_NODE;
+    return LC_OK;
+}
+
 /* A finite double from the whole of a field. */
 static bool parse_double(const char *text, size_t length, double *value)
 {
@@ -160,23 +201,9 @@ lc_status lc_hub_parse_scales_line(const char *line, size_t length, lc_hub_scale
     size_t starts[SCALES_MAX_FIELDS];
     size_t lengths[SCALES_MAX_FIELDS];
     size_t fields = 0;
-    size_t i = 0;
-    while (i < length && line[i] != '#') {
-        if (is_blank(line[i])) {
-            i++;
-            continue;
-        }
-        size_t start = i;
-        while (i < length && line[i] != '#' && !is_blank(line[i])) i++;
-        if (fields == SCALES_MAX_FIELDS) {
-            return refuse(problem, start + 1, "too many fields (at most 9: node and 8 numbers)",
-                          LC_ERR_CONFIG);
-        }
-        starts[fields] = start;
-        lengths[fields] = i - start;
-        fields++;
-    }
-    if (fields == 0) return LC_NEED_MORE;
+    lc_status split = split_fields(line, length, starts, lengths, SCALES_MAX_FIELDS, &fields,
+                                   "too many fields (at most 9: node and 8 numbers)", problem);
+    if (split != LC_OK) return split;
     if (fields != 8 && fields != 9) {
         return refuse(problem, 0,
                       "expected NODE ACCEL ZERO_X ZERO_Y ZERO_Z SCALE_X SCALE_Y SCALE_Z [COUNT_MAX]",
@@ -185,20 +212,8 @@ lc_status lc_hub_parse_scales_line(const char *line, size_t length, lc_hub_scale
 
     lc_hub_scales_entry result;
     memset(&result, 0, sizeof result);
-    const char *node = line + starts[0];
-    if ((lengths[0] == 7 && memcmp(node, "default", 7) == 0) || (lengths[0] == 1 && node[0] == '*')) {
-        result.target = LC_HUB_SCALES_DEFAULT;
-    } else {
-        lc_status status = parse_node_id(node, lengths[0], &result.id);
-        if (status == LC_ERR_RANGE) {
-            return refuse(problem, 1, "node ID outside 0x09..0x77", LC_ERR_RANGE);
-        }
-        if (status != LC_OK) {
-            return refuse(problem, 1, "node is not an ID (0x.. or decimal), 'default' or '*'",
-                          LC_ERR_CONFIG);
-        }
-        result.target = LC_HUB_SCALES_NODE;
-    }
+    lc_status target = parse_target(line + starts[0], lengths[0], &result.target, &result.id, problem);
+    if (target != LC_OK) return target;
 
     double numbers[8];
     for (size_t f = 1; f < 8; f++) {
@@ -230,6 +245,59 @@ lc_status lc_hub_parse_scales_line(const char *line, size_t length, lc_hub_scale
     if (lc_node_scales_validate(&result.scales) != LC_OK) {
         return refuse(problem, 0,
                       "scales out of range (ACCEL > 0, 0 <= ZERO <= COUNT_MAX, SCALE > 0)",
+                      LC_ERR_CONFIG);
+    }
+    *entry = result;
+    return LC_OK;
+}
+
+/* ---- calibration file ------------------------------------------------------ */
+
+lc_status lc_hub_parse_calibration_line(const char *line, size_t length, lc_hub_calibration_entry *entry,
+                                        lc_hub_scales_problem *problem)
+{
+    if (!line || !entry) return LC_ERR_ARGUMENT;
+    size_t starts[LC_HUB_CALIBRATION_FULL_FIELDS];
+    size_t lengths[LC_HUB_CALIBRATION_FULL_FIELDS];
+    size_t fields = 0;
+    lc_status split = split_fields(line, length, starts, lengths, LC_HUB_CALIBRATION_FULL_FIELDS, &fields,
+                                   "too many fields (at most 22: node and 21 numbers)", problem);
+    if (split != LC_OK) return split;
+    if (fields != LC_HUB_CALIBRATION_INERTIAL_FIELDS && fields != LC_HUB_CALIBRATION_FULL_FIELDS) {
+        return refuse(problem, 0,
+                      "expected NODE, 3 accelerometer offsets, 3 gains, 3 gyroscope zero rates "
+                      "[, 3 magnetometer offsets and 9 correction entries]",
+                      LC_ERR_CONFIG);
+    }
+
+    lc_hub_calibration_entry result;
+    memset(&result, 0, sizeof result);
+    lc_status target = parse_target(line + starts[0], lengths[0], &result.target, &result.id, problem);
+    if (target != LC_OK) return target;
+
+    double numbers[LC_HUB_CALIBRATION_FULL_FIELDS];
+    for (size_t f = 1; f < fields; f++) {
+        if (!parse_double(line + starts[f], lengths[f], &numbers[f])) {
+            return refuse(problem, starts[f] + 1, "not a finite number", LC_ERR_CONFIG);
+        }
+    }
+    result.calibration = lc_node_calibration_identity();
+    for (size_t axis = 0; axis < 3; axis++) {
+        result.calibration.accelerometer_offset[axis] = numbers[1 + axis];
+        result.calibration.accelerometer_gain[axis] = numbers[4 + axis];
+        result.calibration.gyroscope_zero[axis] = numbers[7 + axis];
+        if (!(numbers[4 + axis] > 0.0)) {
+            return refuse(problem, starts[4 + axis] + 1, "accelerometer gain must be > 0", LC_ERR_CONFIG);
+        }
+    }
+    if (fields == LC_HUB_CALIBRATION_FULL_FIELDS) {
+        for (size_t axis = 0; axis < 3; axis++) result.calibration.magnetometer_offset[axis] = numbers[10 + axis];
+        for (size_t k = 0; k < 9; k++) result.calibration.magnetometer_correction[k] = numbers[13 + k];
+    }
+    if (lc_node_calibration_validate(&result.calibration) != LC_OK) {
+        /* every number is finite and every gain positive here: C is singular */
+        size_t column = fields == LC_HUB_CALIBRATION_FULL_FIELDS ? starts[13] + 1 : 0;
+        return refuse(problem, column, "magnetometer correction is not invertible (|det| < 1e-6)",
                       LC_ERR_CONFIG);
     }
     *entry = result;

@@ -1,7 +1,7 @@
 /**
  * @file hub_config.h
  * @brief Parsers for the Tier 2 hub programs' configuration: the per-node
- *        scales file, node lists, HOST:PORT and plain numbers.
+ *        scales and calibration files, node lists, HOST:PORT and plain numbers.
  *
  * Pure functions on caller-owned memory: no allocation, no I/O. Every parser
  * reads at most the length it is given (or up to the terminating NUL of a C
@@ -14,6 +14,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "loomcap/node_calibration.h"
 #include "loomcap/onbody.h"
 #include "loomcap/status.h"
 
@@ -102,6 +103,45 @@ typedef struct lc_hub_scales_problem {
 LC_WARN_UNUSED lc_status lc_hub_parse_scales_line(const char *line, size_t length,
                                                   lc_hub_scales_entry *entry,
                                                   lc_hub_scales_problem *problem);
+
+/* ---- calibration file ------------------------------------------------------ */
+
+/** One line of a calibration file. */
+typedef struct lc_hub_calibration_entry {
+    lc_hub_scales_target target;     /**< one node (id) or the default, as for scales lines */
+    uint8_t id;                      /**< node ID 0x09..0x77 when target is LC_HUB_SCALES_NODE */
+    lc_node_calibration calibration; /**< validated by lc_node_calibration_validate() */
+} lc_hub_calibration_entry;
+
+/** Fields of a calibration line without and with the magnetometer part. */
+#define LC_HUB_CALIBRATION_INERTIAL_FIELDS 10
+#define LC_HUB_CALIBRATION_FULL_FIELDS 22
+
+/**
+ * Parses one line (without or with its '\n') of a calibration file, the
+ * node calibration of node_calibration.h in the house style of the scales
+ * file:
+ *
+ *     NODE  AOFF_X AOFF_Y AOFF_Z  AGAIN_X AGAIN_Y AGAIN_Z  GZERO_X GZERO_Y GZERO_Z
+ *           [MOFF_X MOFF_Y MOFF_Z  C11 C12 C13 C21 C22 C23 C31 C32 C33]
+ *
+ * NODE as in a scales line (an ID, "default" or "*"); AOFF_* the
+ * accelerometer's 0 g offsets, m/s^2; AGAIN_* its gains (> 0,
+ * dimensionless); GZERO_* the gyroscope's zero rates, rad/s; MOFF_* the raw
+ * magnetometer's hard iron, uT; C11..C33 its soft-iron correction, row by
+ * row (invertible). Without the magnetometer part (10 fields) the
+ * magnetometer is left uncorrected (zero offset, C the identity). Fields are
+ * separated by spaces or tabs; '#' starts a comment.
+ * @return LC_OK with @p entry set; LC_NEED_MORE for a blank or comment-only
+ *         line (@p entry untouched); LC_ERR_CONFIG for a malformed line or
+ *         a calibration lc_node_calibration_validate() refuses, LC_ERR_RANGE
+ *         for a node ID out of range, with @p problem (if not NULL) saying
+ *         why and at which column (1-based; 0 for the whole line).
+ * Never reads more than @p length bytes of @p line.
+ */
+LC_WARN_UNUSED lc_status lc_hub_parse_calibration_line(const char *line, size_t length,
+                                                       lc_hub_calibration_entry *entry,
+                                                       lc_hub_scales_problem *problem);
 
 #ifdef __cplusplus
 }

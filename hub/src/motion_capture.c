@@ -5,7 +5,9 @@
  * appended in quaternion space) or, with --filter fusion, the fusion filter
  * on the raw gyroscope, accelerometer and magnetometer of v3 packets, checks which nodes sent data in every sync
  * interval (section 3.5.1) and writes off-body frames v1 or v2 (section 4.3,
- * docs/protocol.md sections 5 and 6). See docs/hub.md.
+ * docs/protocol.md sections 5 and 6). With --calibration each node's SI
+ * samples are corrected (node_calibration.h) before the method runs. See
+ * docs/hub.md.
  */
 #include <errno.h>
 #include <fcntl.h>
@@ -22,6 +24,7 @@
 #include "hub_presence.h"
 #include "loomcap/bridge.h"
 #include "loomcap/fusion.h"
+#include "loomcap/node_calibration.h"
 #include "loomcap/offbody.h"
 #include "loomcap/quaternion.h"
 #include "loomcap/thesis_orientation.h"
@@ -50,6 +53,9 @@ static const char usage_text[] =
     "  --integration trapezoidal|plain\n"
     "                     how gyroscope rates are appended (default trapezoidal)\n"
     "  --scales FILE      per-node scales (see docs/hub.md); default: datasheet values\n"
+    "  --calibration FILE per-node calibration (see docs/hub.md): gyroscope zero\n"
+    "                     rates (both methods), accelerometer offsets and gains and\n"
+    "                     the magnetometer's hard and soft iron (fusion); default: none\n"
     "  --nodes LIST       expected nodes, e.g. 0x10,0x11 (default: learned from the\n"
     "                     first second of sync intervals)\n"
     "  --health FILE      health log, one line per event\n"
@@ -75,6 +81,7 @@ typedef struct node_state {
     bool has_magnetometer;      /* fusion: magnetometer is valid */
     bool sends_v1;              /* fusion: the node sent a v1 full packet (reported, ignored) */
     lc_node_scales scales;
+    lc_node_calibration calibration; /* applied to the SI samples (--calibration) */
     int16_t q14[4];        /* last orientation sent, Q14 */
     bool has_orientation;  /* q14 is valid */
     bool has_sample;       /* last_sample is valid */
@@ -182,8 +189,10 @@ static int fusion_step(capture *c, node_state *node, const lc_onbody_packet *pac
         c->filter_errors++;
         return 1;
     }
+    lc_node_calibration_apply_gyroscope(&node->calibration, si.gyroscope, si.gyroscope);
+    lc_node_calibration_apply_accelerometer(&node->calibration, si.accelerometer, si.accelerometer);
     if (si.has_magnetometer) {
-        memcpy(node->magnetometer, si.magnetometer, sizeof node->magnetometer);
+        lc_node_calibration_apply_magnetometer(&node->calibration, si.magnetometer, node->magnetometer);
         node->has_magnetometer = true;
     }
     if (!node->has_magnetometer) { /* no reading yet: the heading is unknown */
@@ -292,6 +301,7 @@ static int on_packet(capture *c, const lc_bus_record *record)
             c->filter_errors++;
             return 0;
         }
+        lc_node_calibration_apply_gyroscope(&node->calibration, si.gyroscope, si.gyroscope);
         double compass[3] = {si.heading, si.pitch, si.roll};
         lc_quat q;
         lc_status status = lc_thesis_update(&c->settings, &node->thesis, si.gyroscope,
@@ -370,19 +380,25 @@ static int on_chunk(void *context, const uint8_t *data, size_t length, int64_t r
     return c->failed ? -1 : 0;
 }
 
-/* Reads the scales file into the node table. 0, LC_HUB_EXIT_RUNTIME or LC_HUB_EXIT_USAGE. */
-LC_WARN_UNUSED static int load_scales(capture *c, const char *path)
+/* Reads a per-node file into the node table: the scales file, or with
+ * @p calibration the calibration file (hub_config.h). One node per line, at
+ * most one default line (for every node no line names); the first problem
+ * is reported as "motion_capture: FILE:LINE:COLUMN: reason".
+ * 0, LC_HUB_EXIT_RUNTIME or LC_HUB_EXIT_USAGE. */
+LC_WARN_UNUSED static int load_node_file(capture *c, const char *path, bool calibration)
 {
+    const char *what = calibration ? "calibration" : "scales";
     FILE *file = fopen(path, "r");
     if (!file) {
-        fprintf(stderr, "%s: cannot open scales file %s: %s\n", PROGRAM, path, strerror(errno));
+        fprintf(stderr, "%s: cannot open %s file %s: %s\n", PROGRAM, what, path, strerror(errno));
         return LC_HUB_EXIT_RUNTIME;
     }
     char line[1024];
     unsigned line_number = 0;
     bool named[NODE_SLOTS] = {false};
     bool have_default = false;
-    lc_node_scales fallback = lc_node_scales_default();
+    lc_node_scales fallback_scales = lc_node_scales_default();
+    lc_node_calibration fallback_calibration = lc_node_calibration_identity();
     int result = 0;
     while (fgets(line, sizeof line, file)) {
         line_number++;
@@ -392,9 +408,14 @@ LC_WARN_UNUSED static int load_scales(capture *c, const char *path)
             result = LC_HUB_EXIT_USAGE;
             break;
         }
-        lc_hub_scales_entry entry;
+        lc_hub_scales_entry scales_entry;
+        lc_hub_calibration_entry calibration_entry;
+        memset(&scales_entry, 0, sizeof scales_entry);
+        memset(&calibration_entry, 0, sizeof calibration_entry);
         lc_hub_scales_problem problem = {0, NULL};
-        lc_status status = lc_hub_parse_scales_line(line, length, &entry, &problem);
+        lc_status status = calibration
+                               ? lc_hub_parse_calibration_line(line, length, &calibration_entry, &problem)
+                               : lc_hub_parse_scales_line(line, length, &scales_entry, &problem);
         if (status == LC_NEED_MORE) continue;
         if (status != LC_OK) {
             fprintf(stderr, "%s: %s:%u:%zu: %s\n", PROGRAM, path, line_number, problem.column,
@@ -402,23 +423,27 @@ LC_WARN_UNUSED static int load_scales(capture *c, const char *path)
             result = LC_HUB_EXIT_USAGE;
             break;
         }
-        if (entry.target == LC_HUB_SCALES_DEFAULT) {
+        lc_hub_scales_target target = calibration ? calibration_entry.target : scales_entry.target;
+        uint8_t id = calibration ? calibration_entry.id : scales_entry.id;
+        if (target == LC_HUB_SCALES_DEFAULT) {
             if (have_default) {
                 fprintf(stderr, "%s: %s:%u: a second default line\n", PROGRAM, path, line_number);
                 result = LC_HUB_EXIT_USAGE;
                 break;
             }
             have_default = true;
-            fallback = entry.scales;
+            if (calibration) fallback_calibration = calibration_entry.calibration;
+            else fallback_scales = scales_entry.scales;
             continue;
         }
-        if (named[entry.id]) {
-            fprintf(stderr, "%s: %s:%u: node 0x%02X given twice\n", PROGRAM, path, line_number, entry.id);
+        if (named[id]) {
+            fprintf(stderr, "%s: %s:%u: node 0x%02X given twice\n", PROGRAM, path, line_number, id);
             result = LC_HUB_EXIT_USAGE;
             break;
         }
-        named[entry.id] = true;
-        c->nodes[entry.id].scales = entry.scales;
+        named[id] = true;
+        if (calibration) c->nodes[id].calibration = calibration_entry.calibration;
+        else c->nodes[id].scales = scales_entry.scales;
     }
     if (result == 0 && ferror(file)) {
         fprintf(stderr, "%s: reading %s: %s\n", PROGRAM, path, strerror(errno));
@@ -426,7 +451,9 @@ LC_WARN_UNUSED static int load_scales(capture *c, const char *path)
     }
     fclose(file);
     for (unsigned id = 0; id < NODE_SLOTS; id++) {
-        if (!named[id]) c->nodes[id].scales = fallback;
+        if (named[id]) continue;
+        if (calibration) c->nodes[id].calibration = fallback_calibration;
+        else c->nodes[id].scales = fallback_scales;
     }
     return result;
 }
@@ -439,6 +466,7 @@ typedef enum capture_option {
     CAPTURE_INTEGRATION,
     CAPTURE_FRAME,
     CAPTURE_SCALES,
+    CAPTURE_CALIBRATION,
     CAPTURE_NODES,
     CAPTURE_HEALTH,
     CAPTURE_OUT,
@@ -452,6 +480,7 @@ static const lc_hub_option capture_options[CAPTURE_OPTION_COUNT] = {
     [CAPTURE_INTEGRATION] = {"--integration", true},
     [CAPTURE_FRAME] = {"--frame", true},
     [CAPTURE_SCALES] = {"--scales", true},
+    [CAPTURE_CALIBRATION] = {"--calibration", true},
     [CAPTURE_NODES] = {"--nodes", true},
     [CAPTURE_HEALTH] = {"--health", true},
     [CAPTURE_OUT] = {"--out", true},
@@ -461,6 +490,7 @@ static const lc_hub_option capture_options[CAPTURE_OPTION_COUNT] = {
 typedef struct given_names {
     const char *out;        /* --out FILE, "-" for stdout, or NULL */
     const char *scales;     /* --scales FILE, or NULL */
+    const char *calibration; /* --calibration FILE, or NULL */
     const char *health;     /* --health FILE, or NULL */
     const char *nodes_text; /* --nodes LIST as given, or NULL */
 } given_names;
@@ -510,6 +540,7 @@ LC_WARN_UNUSED static const char *apply_option(capture *c, given_names *given, c
         else return "--frame: expected v1 or v2, got ";
         return NULL;
     case CAPTURE_SCALES: given->scales = value; return NULL;
+    case CAPTURE_CALIBRATION: given->calibration = value; return NULL;
     case CAPTURE_NODES: given->nodes_text = value; return NULL;
     case CAPTURE_HEALTH: given->health = value; return NULL;
     case CAPTURE_OUT: given->out = value; return NULL;
@@ -520,7 +551,7 @@ LC_WARN_UNUSED static const char *apply_option(capture *c, given_names *given, c
 
 int main(int argc, char **argv)
 {
-    given_names given = {NULL, NULL, NULL, NULL};
+    given_names given = {NULL, NULL, NULL, NULL, NULL};
     capture *c = &the_capture;
     c->rate_hz = 100.0;
     c->frame_version = 2;
@@ -559,12 +590,17 @@ int main(int argc, char **argv)
     }
     for (unsigned id = 0; id < NODE_SLOTS; id++) {
         c->nodes[id].scales = lc_node_scales_default();
+        c->nodes[id].calibration = lc_node_calibration_identity();
         if (lc_thesis_init(&c->nodes[id].thesis) != LC_OK) return LC_HUB_EXIT_RUNTIME;
         if (lc_fusion_init(&c->nodes[id].fusion) != LC_OK) return LC_HUB_EXIT_RUNTIME;
         lc_hub_sensor_watch_init(&c->nodes[id].watch, (uint32_t)learn_samples); /* one second of readings */
     }
     if (given.scales) {
-        int result = load_scales(c, given.scales);
+        int result = load_node_file(c, given.scales, false);
+        if (result != 0) return result;
+    }
+    if (given.calibration) {
+        int result = load_node_file(c, given.calibration, true);
         if (result != 0) return result;
     }
 

@@ -23,7 +23,9 @@ offset, are constants of each part. A lab measures them once per node:
 - :class:`NodeCalibration`: the result per node, applied to SI samples
   (:meth:`NodeCalibration.apply_accelerometer`,
   :meth:`NodeCalibration.apply_gyroscope`), saved and loaded as JSON
-  (:func:`save_calibrations`, :func:`load_calibrations`).
+  (:func:`save_calibrations`, :func:`load_calibrations`), and written as
+  the hub's calibration file for ``motion_capture --calibration``
+  (:func:`save_hub_calibration`).
 
 Units: specific force m/s², angular rate rad/s, time s, node frame (x
 forward, y right, z down, ``docs/conventions.md``); at rest on a level
@@ -531,6 +533,60 @@ def load_calibrations(path: str | Path) -> dict[int, NodeCalibration]:
     return out
 
 
+def save_hub_calibration(path: str | Path, calibrations: Mapping[int | str, NodeCalibration]) -> None:
+    """Write node calibrations as the hub's calibration file, atomically.
+
+    The file ``motion_capture --calibration FILE`` reads (``docs/hub.md``):
+    one node per line, ``#`` comments::
+
+        NODE  AOFF_X AOFF_Y AOFF_Z  AGAIN_X AGAIN_Y AGAIN_Z  GZERO_X GZERO_Y GZERO_Z
+              MOFF_X MOFF_Y MOFF_Z  C11 C12 C13 C21 C22 C23 C31 C32 C33
+
+    accelerometer offsets in m/s², gains (dimensionless), gyroscope zero
+    rates in rad/s, magnetometer hard iron in µT and its soft-iron
+    correction row by row; every number written with 17 significant digits,
+    so that the hub reads back the same doubles.
+
+    Parameters
+    ----------
+    path : str or Path
+    calibrations : mapping of int (or ``"default"``) to NodeCalibration
+        Node ID (0x09..0x77) → calibration; the key ``"default"`` writes the
+        line for every node no other line names.
+
+    Raises
+    ------
+    ConfigError
+        For a node ID out of range or a value that is not a
+        :class:`NodeCalibration`.
+    """
+    lines = ["# loomcap node calibration for motion_capture --calibration (docs/hub.md)",
+             "# NODE  AOFF_X AOFF_Y AOFF_Z [m/s^2]  AGAIN_X AGAIN_Y AGAIN_Z  GZERO_X GZERO_Y GZERO_Z [rad/s]"
+             "  MOFF_X MOFF_Y MOFF_Z [uT]  C11 C12 C13 C21 C22 C23 C31 C32 C33"]
+    keyed = []
+    for node, calibration in calibrations.items():
+        if not isinstance(calibration, NodeCalibration):
+            raise ConfigError(f"calibrations: node {node!r}: expected NodeCalibration, got "
+                              f"{type(calibration).__name__}")
+        if node == "default":
+            keyed.append((-1, "default", calibration))
+            continue
+        try:
+            ident = int(node)
+        except (TypeError, ValueError):
+            raise ConfigError(f"calibrations: key {node!r} is neither a node ID nor 'default'") from None
+        if not 0x09 <= ident <= 0x77:
+            raise ConfigError(f"calibrations: node ID 0x{ident:02X} outside 0x09..0x77")
+        keyed.append((ident, f"0x{ident:02X}", calibration))
+    for _, name, calibration in sorted(keyed, key=lambda item: item[0]):  # loop over nodes
+        groups = (calibration.accelerometer_offset_mps2, calibration.accelerometer_gain,
+                  calibration.gyroscope_zero_rad_s, calibration.magnetometer_offset_ut,
+                  calibration.magnetometer_correction.reshape(9))
+        lines.append("  ".join([name] + [" ".join(f"{float(v):.17g}" for v in group) for group in groups]))
+    with atomic_open(path, "w", encoding="utf-8") as handle:
+        handle.write("\n".join(lines) + "\n")
+
+
 # --------------------------------------------------------------------------
 # the simulated six-position procedure
 
@@ -857,6 +913,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also turn the node's magnetometer (drawn hard iron σ 5 µT, soft iron σ 0.01) "
                              "through a one-minute take and fit its ellipsoid")
     parser.add_argument("--out", help="write the node calibration as JSON to this file (node ID 0x10)")
+    parser.add_argument("--hub-calibration", metavar="FILE",
+                        help="write the node calibration (node ID 0x10) as the hub's calibration file, "
+                             "for motion_capture --calibration")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -880,6 +939,8 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.out:
         save_calibrations(args.out, {0x10: calibration})
+    if getattr(args, "hub_calibration", None):
+        save_hub_calibration(args.hub_calibration, {0x10: calibration})
     if args.json:
         print(json.dumps(result, indent=1))
         return 0

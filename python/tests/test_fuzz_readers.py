@@ -33,6 +33,7 @@ from hypothesis import strategies as st
 
 from loomcap import c3d, onbody, qtm, rawlog
 from loomcap.errors import LoomcapError
+from reference import hub_dir
 
 REPO = Path(__file__).resolve().parents[2]
 MOCAP = REPO / "../shared/data/mocap"
@@ -412,17 +413,6 @@ def test_seeds_are_read_back():
 # ---- the hub's scales file (parsed in C by motion_capture) ------------------------------
 
 
-def _hub_dir() -> Path | None:
-    from loomcap import hubrun
-
-    given_dir = os.environ.get("LOOMCAP_HUB_BIN")
-    found = hubrun.find_hub_bin(given_dir) if given_dir else None
-    if found is None:
-        candidates = sorted(REPO.glob("build*/c/hub/motion_capture"), key=lambda p: p.stat().st_mtime)
-        found = candidates[-1].parent if candidates else None
-    return found
-
-
 SCALES = (b"# node accel gyro-zero(3) gyro-scale(3) [count max]\n"
           b"0x10 0.038245935 381.67 380.90 382.10 0.0168907 0.0169020 0.0168800\n"
           b"0x11\t0.0382 381.67 381.67 381.67 0.0168907 0.0168907 0.0168907 1023\n"
@@ -432,7 +422,7 @@ SCALES = (b"# node accel gyro-zero(3) gyro-scale(3) [count max]\n"
 @fuzz_settings(100)
 @given(data=st.data())
 def test_hub_scales_files(tmp_path, data):
-    hub = _hub_dir()
+    hub = hub_dir()
     if hub is None:
         pytest.skip("motion_capture not built (make c-build, or set LOOMCAP_HUB_BIN)")
     path = write(tmp_path, "fuzzed.scales", data.draw(mutated(SCALES, head=len(SCALES))))

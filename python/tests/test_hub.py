@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import re
-import select
 import signal
 import socket
 import subprocess
@@ -24,25 +23,13 @@ import numpy as np
 import pytest
 
 from loomcap import offbody, onbody, orientation, rawlog
+from reference import hub_dir
 
-ROOT = Path(__file__).resolve().parents[2]
 RATE = 100.0
 TIMEOUT = 10.0
 
 
-def _hub_dir() -> Path | None:
-    given = os.environ.get("LOOMCAP_HUB_BIN")
-    candidates = [Path(given)] if given else []
-    candidates += [ROOT / "build" / "c" / "hub"] + sorted(
-        ROOT.glob("build*/c/hub"), key=lambda p: (p / "motion_capture").stat().st_mtime
-        if (p / "motion_capture").exists() else 0.0, reverse=True)
-    for candidate in candidates:
-        if (candidate / "tty_relay").exists() and (candidate / "motion_capture").exists():
-            return candidate
-    return None
-
-
-HUB_DIR = _hub_dir()
+HUB_DIR = hub_dir()
 pytestmark = pytest.mark.skipif(HUB_DIR is None, reason="hub binaries not built (make c-build)")
 
 

@@ -25,9 +25,14 @@
  * magnetometer counts converted with the node's scales and 0.1 uT per
  * count, the magnetometer of the latest compass reading held between
  * readings, dt = one nominal sync period; the heading is turned by the
- * declination setting). Version 3 sends the 23-byte packet (v1 full plus
- * the raw magnetometer) on a new compass reading and the half packet
- * otherwise.
+ * declination setting). Version 2 corrects the SI samples with the node's
+ * calibration first (node_calibration.h): the gyroscope zero rates for
+ * both methods, the accelerometer offsets and gains and the magnetometer's
+ * hard and soft iron for the fusion filter; the identity by default. The
+ * packet's accelerometer counts go out as read. Version 3 sends the 23-byte
+ * packet (v1 full plus the raw magnetometer) on a new compass reading and
+ * the half packet otherwise; versions 1 and 3 send raw counts and leave
+ * the calibration to the hub (motion_capture --calibration).
  *
  * Settings (what the node is) are kept apart from the state (what it has
  * seen); both belong to the caller. Nothing here allocates or blocks.
@@ -40,6 +45,7 @@
 #include <stdint.h>
 
 #include "loomcap/fusion.h"
+#include "loomcap/node_calibration.h"
 #include "loomcap/node_hal.h"
 #include "loomcap/onbody.h"
 #include "loomcap/status.h"
@@ -92,6 +98,8 @@ typedef struct lc_node_settings {
     lc_node_filter filter;          /**< v2: thesis method or fusion filter */
     lc_fusion_params fusion;        /**< v2 fusion settings (lc_fusion_check_params) */
     double declination_rad;         /**< v2 fusion: added to the magnetic heading, rad, east positive, |.| <= pi */
+    lc_node_calibration calibration; /**< v2: applied to the SI samples before the method
+                                          (lc_node_calibration_validate); identity by default */
 } lc_node_settings;
 
 /** Counters of one node since lc_node_init(). */
@@ -131,13 +139,14 @@ typedef struct lc_node_state {
 
 /** Settings of node @p id: v1, late packets delayed, 3 write attempts, 50 Hz,
  *  datasheet scales, trapezoidal thesis method (fusion: default params,
- *  declination 0). */
+ *  declination 0), the identity calibration. */
 lc_node_settings lc_node_default_settings(uint8_t id);
 
 /** LC_OK, or LC_ERR_CONFIG naming nothing: an ID outside 0x09..0x77, an
  *  unknown version, filter or policy, max_write_attempts 0, a rate not
  *  finite and > 0, invalid scales, an unknown integration rule, invalid
- *  fusion params or a declination not finite within +-pi. */
+ *  fusion params, a declination not finite within +-pi or a calibration
+ *  lc_node_calibration_validate() refuses. */
 LC_WARN_UNUSED lc_status lc_node_settings_validate(const lc_node_settings *settings);
 
 /**
