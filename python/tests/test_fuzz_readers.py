@@ -410,7 +410,7 @@ def test_seeds_are_read_back():
     assert len(rawlog.decode_rawlog(rawlog_seed())) >= 5
 
 
-# ---- the hub's scales file (parsed in C by motion_capture) ------------------------------
+# ---- the hub's scales and calibration files (parsed in C by motion_capture) ---------------
 
 
 SCALES = (b"# node accel gyro-zero(3) gyro-scale(3) [count max]\n"
@@ -419,20 +419,50 @@ SCALES = (b"# node accel gyro-zero(3) gyro-scale(3) [count max]\n"
           b"default 0.038245935 381.67 381.67 381.67 0.0168907 0.0168907 0.0168907\n")
 
 
-@fuzz_settings(100)
-@given(data=st.data())
-def test_hub_scales_files(tmp_path, data):
+# the calibration file (motion_capture --calibration): an inertial line, a full line, a default
+CALIBRATION = (b"# node accel-offset(3) accel-gain(3) gyro-zero(3) [mag-offset(3) mag-correction(9)]\n"
+               b"0x10 0.21 0.49 0.14 1.002 1.006 1.002 -0.0629 0.0441 0.0323\n"
+               b"0x11 0.1 -0.2 0.3 0.99 1.01 1.0 0.01 -0.02 0.03 -9.7 -0.35 2.8 "
+               b"1.01 0.002 0.0 0.002 0.99 0.001 0.0 0.001 1.0\n"
+               b"default 0 0 0 1 1 1 0 0 0\n")
+
+
+def _fuzz_hub_file(tmp_path, data, option: str, seed: bytes) -> None:
+    """motion_capture reads a mutated file: it runs (status 0), or stops with status 2
+    and one line naming the file and the place."""
     hub = hub_dir()
     if hub is None:
         pytest.skip("motion_capture not built (make c-build, or set LOOMCAP_HUB_BIN)")
-    path = write(tmp_path, "fuzzed.scales", data.draw(mutated(SCALES, head=len(SCALES))))
-    done = subprocess.run([str(hub / "motion_capture"), "--scales", str(path), "--quiet", "--out", os.devnull,
+    path = write(tmp_path, "fuzzed" + option.replace("--", "."), data.draw(mutated(seed, head=len(seed))))
+    done = subprocess.run([str(hub / "motion_capture"), option, str(path), "--quiet", "--out", os.devnull,
                            os.devnull], capture_output=True, timeout=WATCHDOG_S)
     if done.returncode == 0:
         return
     assert done.returncode == 2, done.stderr
     lines = done.stderr.decode(errors="replace").strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"motion_capture: {path}:"), lines
+
+
+@fuzz_settings(100)
+@given(data=st.data())
+def test_hub_scales_files(tmp_path, data):
+    _fuzz_hub_file(tmp_path, data, "--scales", SCALES)
+
+
+@fuzz_settings(100)
+@given(data=st.data())
+def test_hub_calibration_files(tmp_path, data):
+    _fuzz_hub_file(tmp_path, data, "--calibration", CALIBRATION)
+
+
+def test_hub_calibration_seed_is_accepted(tmp_path):
+    hub = hub_dir()
+    if hub is None:
+        pytest.skip("motion_capture not built (make c-build, or set LOOMCAP_HUB_BIN)")
+    path = write(tmp_path, "seed.calibration", CALIBRATION)
+    done = subprocess.run([str(hub / "motion_capture"), "--calibration", str(path), "--quiet", "--out",
+                           os.devnull, os.devnull], capture_output=True, timeout=WATCHDOG_S)
+    assert done.returncode == 0, done.stderr
 
 
 # ---- the command line ---------------------------------------------------------------
