@@ -17,6 +17,7 @@ typedef struct lc_fusion_gains {
     double magnetic_reference;  /* reference norm and dip learning */
     double bias_motion;         /* bias in motion, from the inclination correction */
     double bias_heading;        /* bias in motion, from the heading correction */
+    double heading_fit;         /* forgetting of the heading drift fit (2 tau_magnetometer_s) */
     double bias_motion_accelerometer_m_s2; /* largest ||f| - |f_I|| that feeds the bias */
     double accelerometer_settled; /* samples before the inclination correction feeds the bias */
     double magnetometer_settled;  /* accepted samples before the heading correction does */
@@ -55,6 +56,7 @@ static lc_fusion_gains lc_fusion_make_gains(const lc_fusion_params *p, double dt
     g.magnetic_reference = lc_fusion_gain(dt_s, p->tau_magnetic_reference_s);
     g.bias_motion = lc_fusion_gain(dt_s, p->tau_bias_motion_s);
     g.bias_heading = lc_fusion_gain(dt_s, p->tau_bias_heading_s);
+    g.heading_fit = lc_fusion_gain(dt_s, 2.0 * p->tau_magnetometer_s);
     g.bias_motion_accelerometer_m_s2 = p->bias_motion_accelerometer_m_s2;
     g.accelerometer_settled = p->tau_accelerometer_s / dt_s;
     g.magnetometer_settled = p->tau_magnetometer_s / dt_s;
@@ -274,7 +276,8 @@ static void lc_fusion_incline(const lc_fusion_gains *g, lc_fusion_state *s, cons
 }
 
 /* Restarts the heading correction as a running mean with no disturbance,
- * allowance or drift tracked: a new reference field or a steady new heading. */
+ * allowance, lag or drift tracked: a new reference field or a steady new
+ * heading. */
 static void lc_fusion_restart_heading(lc_fusion_state *s)
 {
     s->magnetometer_samples = 0;
@@ -283,28 +286,33 @@ static void lc_fusion_restart_heading(lc_fusion_state *s)
     s->heading_candidate_duration_s = 0.0;
     s->heading_allowance_rad = 0.0;
     s->heading_rate_rad_s = 0.0;
+    s->heading_lag_s = 0.0;
+    s->heading_fit_lag_error = 0.0;
+    s->heading_fit_lag_squared = 0.0;
 }
 
 /* Heading check of a sample that passed norm and dip: 1 to use it. error is
- * the innovation target - heading correction, rad. A heading that departs
- * from the gyroscope-propagated one by more than heading_tolerance_rad plus
- * the drift allowance is rejected. The allowance grows by
- * heading_drift_rad_s while the heading runs on the gyroscope alone and
- * shrinks as the heading correction absorbs the error (factor 1 - gain of
+ * the innovation target - heading correction, rad. The drift the heading
+ * correction follows, at rate d (heading_rate_rad_s), leaves an innovation
+ * of d times the loop's lag (heading_lag_s + dt_s); a heading that departs
+ * from that expected innovation by more than heading_tolerance_rad plus the
+ * drift allowance is rejected. The allowance grows by heading_drift_rad_s
+ * plus |d| while the heading runs on the gyroscope alone (a drift anywhere
+ * between none and twice the estimate stays inside) and shrinks as the
+ * heading correction absorbs the error (factor 1 - gain of
  * tau_magnetometer_s per accepted sample). A rejected innovation that stays
  * self-consistent for heading_new_field_time_s is accepted. */
 static int lc_fusion_heading_check(const lc_fusion_params *p, const lc_fusion_gains *g, lc_fusion_state *s,
                                    double error, double dt_s)
 {
-    /* A bias error b about the vertical makes the heading correction lag
-     * the gyroscope's drift by b tau_magnetometer_s (a first-order loop
-     * following a ramp). The drift the correction is following, its
-     * low-pass rate, widens the bound by that lag, so an unlearned bias
-     * never makes the filter reject a clean magnetometer, while a jump of
-     * the heading (which the low-pass rate does not follow) is caught. */
+    /* A jump of the heading (a world-fixed field coming in) moves the
+     * innovation away from the expected one; the drift of an unlearned
+     * bias does not, whatever the loop's start. */
     double drift = fabs(s->heading_rate_rad_s);
-    double allowed = p->heading_tolerance_rad + s->heading_allowance_rad + p->tau_magnetometer_s * drift;
-    if ((double)s->magnetometer_samples < g->magnetometer_settled || fabs(error) <= allowed) {
+    double expected = (s->heading_lag_s + dt_s) * s->heading_rate_rad_s;
+    double away_from_drift = lc_fusion_wrap(error - expected);
+    double allowed = p->heading_tolerance_rad + s->heading_allowance_rad;
+    if ((double)s->magnetometer_samples < g->magnetometer_settled || fabs(away_from_drift) <= allowed) {
         s->heading_disturbance = 0;
         s->heading_reject_duration_s = 0.0;
         s->heading_candidate_duration_s = 0.0;
@@ -313,6 +321,7 @@ static int lc_fusion_heading_check(const lc_fusion_params *p, const lc_fusion_ga
     }
     s->heading_disturbance = 1;
     s->heading_reject_duration_s += dt_s;
+    s->heading_lag_s += dt_s;
     s->heading_allowance_rad += (p->heading_drift_rad_s + drift) * dt_s;
     double away = lc_fusion_wrap(error - s->heading_candidate_rad);
     if (s->heading_candidate_duration_s > 0.0 && fabs(away) <= p->heading_tolerance_rad) {
@@ -341,6 +350,7 @@ static double lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains
     double norm = sqrt(horizontal * horizontal + levelled.z * levelled.z);
     if (!(horizontal > 0.0)) {
         s->magnetic_disturbance = 1;
+        s->heading_lag_s += dt_s;
         *flags |= LC_FUSION_FLAG_MAGNETIC_DISTURBANCE;
         return 0.0;
     }
@@ -381,15 +391,26 @@ static double lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains
         s->magnetic_norm_uT += kr * (norm - s->magnetic_norm_uT);
         s->magnetic_dip_rad += kr * (dip - s->magnetic_dip_rad);
         *flags |= LC_FUSION_FLAG_MAGNETOMETER_USED;
-        /* The rate at which the correction follows the gyroscope's heading
-         * drift, low-pass filtered as the correction is (a running mean
-         * while it starts, then tau_magnetometer_s), rad/s. */
-        s->heading_rate_rad_s += k * (step / dt_s - s->heading_rate_rad_s);
+        /* The drift the correction follows, rad/s: a drift d leaves the
+         * innovation d (lag + dt) before the step, where lag is the loop's
+         * lag behind a ramp (0 at a start, (1 - k)(lag + dt) at each
+         * accepted sample, + dt at each rejected one; (n - 1) dt / 2 for a
+         * running mean, tau_magnetometer_s once settled). d is the least
+         * squares fit of the innovations on those lags, forgetting with
+         * 2 tau_magnetometer_s: unbiased through the running-mean start,
+         * where the correction's own rate is half the drift. */
+        double lag = s->heading_lag_s + dt_s;
+        s->heading_fit_lag_error = (1.0 - g->heading_fit) * s->heading_fit_lag_error + error * lag;
+        s->heading_fit_lag_squared = (1.0 - g->heading_fit) * s->heading_fit_lag_squared + lag * lag;
+        if (s->heading_fit_lag_squared > 0.0) /* 0 only if lag^2 underflows (a dt near 1e-160 s) */
+            s->heading_rate_rad_s = s->heading_fit_lag_error / s->heading_fit_lag_squared;
+        s->heading_lag_s = (1.0 - k) * lag;
         return settled ? step : 0.0;
     }
 
     s->magnetic_disturbance = 1;
     s->heading_reject_duration_s += dt_s;
+    s->heading_lag_s += dt_s;
     s->heading_allowance_rad += (p->heading_drift_rad_s + fabs(s->heading_rate_rad_s)) * dt_s;
     *flags |= LC_FUSION_FLAG_MAGNETIC_DISTURBANCE;
     int consistent = s->candidate_duration_s > 0.0 &&
@@ -425,17 +446,17 @@ static void lc_fusion_bias_in_motion(const lc_fusion_params *p, const lc_fusion_
                                      const double correction[3], double dt_s)
 {
     /* Each part's gain starts fast and slows down as motion is seen: its
-     * time constant is twice the lag of its correction loop (tau_acc for the
+     * time constant is the lag of its correction loop (tau_acc for the
      * inclination, tau_mag for the heading) plus half the time that part has
      * fed the bias, until it reaches tau_bias_motion_s / tau_bias_heading_s. */
     double k_tilt = 0.0, k_turn = 0.0;
     if (correction[0] != 0.0 || correction[1] != 0.0) {
-        double tau = 2.0 * p->tau_accelerometer_s + 0.5 * s->bias_motion_time_s;
+        double tau = p->tau_accelerometer_s + 0.5 * s->bias_motion_time_s;
         s->bias_motion_time_s += dt_s;
         k_tilt = tau < p->tau_bias_motion_s ? dt_s / tau : g->bias_motion;
     }
     if (correction[2] != 0.0) {
-        double tau = 2.0 * p->tau_magnetometer_s + 0.5 * s->bias_heading_time_s;
+        double tau = p->tau_magnetometer_s + 0.5 * s->bias_heading_time_s;
         s->bias_heading_time_s += dt_s;
         k_turn = tau < p->tau_bias_heading_s ? dt_s / tau : g->bias_heading;
     }
@@ -471,6 +492,7 @@ static uint8_t lc_fusion_step(const lc_fusion_params *p, const lc_fusion_gains *
                               const double w[3], const double f[3], const double *m, double dt_s)
 {
     uint8_t flags = 0;
+    const double bias_before[3] = {s->bias_rad_s[0], s->bias_rad_s[1], s->bias_rad_s[2]};
     lc_fusion_rest(p, g, s, w, f, dt_s);
     if (s->at_rest) flags |= LC_FUSION_FLAG_AT_REST;
 
@@ -490,6 +512,14 @@ static uint8_t lc_fusion_step(const lc_fusion_params *p, const lc_fusion_gains *
     lc_fusion_incline(g, s, f, rows, correction);
     if (m) correction[2] = lc_fusion_heading(p, g, s, m, rows, dt_s, &flags);
     if (!s->at_rest) lc_fusion_bias_in_motion(p, g, s, correction, dt_s);
+    /* A change of the bias estimate changes the heading drift by its
+     * component about the vertical (the levelled z axis in sensor
+     * coordinates): the drift estimate, and its fit, follow at once, also
+     * while the heading is rejected. */
+    double shift = 0.0;
+    for (int i = 0; i < 3; i++) shift += rows[6 + i] * (s->bias_rad_s[i] - bias_before[i]);
+    s->heading_rate_rad_s += shift;
+    s->heading_fit_lag_error += s->heading_fit_lag_squared * shift;
     s->samples++;
     return flags;
 }
@@ -565,6 +595,7 @@ static void lc_fusion_reverse(lc_fusion_state *s)
     }
     for (int i = 0; i < 6; i++) s->tilt_regressor_rate[i] = -s->tilt_regressor_rate[i];
     s->heading_rate_rad_s = -s->heading_rate_rad_s;
+    s->heading_fit_lag_error = -s->heading_fit_lag_error;
 }
 
 lc_status lc_fusion_offline(const lc_fusion_params *params, size_t count, const double *gyroscope_rad_s,

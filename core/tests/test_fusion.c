@@ -352,8 +352,8 @@ static void test_unlearned_bias_keeps_a_clean_field(void)
     CHECK_NEAR(s.bias_rad_s[2], bias, 0.2 * DEG);
     CHECK(worst_late < 2.0 * DEG);
     /* With the heading bound of the fixed tolerance and allowance alone (no
-     * drift term: the drift rate forced to zero at every sample) the same
-     * run rejects the field. */
+     * expected innovation: the drift rate forced to zero at every sample)
+     * the same run rejects the field. */
     CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
     rejected = 0;
     for (int k = 0; k < (int)(120.0 * RATE_HZ); k++) {
@@ -367,6 +367,44 @@ static void test_unlearned_bias_keeps_a_clean_field(void)
         rejected += s.heading_disturbance;
     }
     CHECK(rejected > 0);
+}
+
+/* The drift estimate through the heading correction's running-mean start:
+ * a level sensor turning at 0.3 rad/s whose z gyroscope reads 4 deg/s high,
+ * clean field. The gyroscope's heading drifts at +4 deg/s, so the
+ * correction must turn at -4 deg/s. Before tau_magnetometer_s (9 s) the
+ * correction is a running mean, which follows the ramp at half its rate
+ * (the correction's own rate, the old drift estimate, reads about
+ * -2 deg/s); the fit on the loop's lag reads -4 deg/s within 10 %, and the
+ * lag is (n - 1) dt / 2 exactly (the running mean's lag behind a ramp).
+ * No bias is learned in that time (the heading feeds it only once settled,
+ * the sensor is level so the inclination never sees a z bias). */
+static void test_drift_estimate_is_unbiased_through_the_start(void)
+{
+    lc_fusion_params p = lc_fusion_default_params();
+    lc_fusion_state s;
+    CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
+    const double rate = 0.3, bias = 4.0 * DEG;
+    const int n = (int)(8.0 * RATE_HZ);
+    lc_quat q;
+    double previous = 0.0, correction_rate = 0.0;
+    for (int k = 0; k < n; k++) {
+        double t = (double)(k + 1) / RATE_HZ;
+        lc_quat truth = lc_quat_from_heading_pitch_roll(rate * t, 0.0, 0.0);
+        double f[3], m[3];
+        readings(truth, f, m);
+        const double w[3] = {0.0, 0.0, rate + bias};
+        previous = s.heading_correction_rad;
+        CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, m, 1.0 / RATE_HZ, &q), LC_OK);
+        CHECK_EQ_INT(s.heading_disturbance, 0);
+        CHECK_EQ_INT(s.magnetic_disturbance, 0);
+        correction_rate = (s.heading_correction_rad - previous) * RATE_HZ;
+    }
+    CHECK_NEAR(s.bias_rad_s[2], 0.0, 1e-12);
+    CHECK_NEAR(s.heading_rate_rad_s, -bias, 0.1 * bias);
+    CHECK_NEAR(correction_rate, -0.5 * bias, 0.1 * bias);
+    /* The first sample sets the heading (lag 0); then n - 1 running-mean steps. */
+    CHECK_NEAR(s.heading_lag_s, 0.5 * (double)(n - 1) / RATE_HZ, 1e-9);
 }
 
 static void test_horizontal_disturbance_is_bridged(void)
@@ -617,6 +655,7 @@ int main(int argc, char **argv)
     test_tilt_correction_matches_its_regressor();
     test_horizontal_disturbance_is_bridged();
     test_unlearned_bias_keeps_a_clean_field();
+    test_drift_estimate_is_unbiased_through_the_start();
     test_new_heading_is_accepted_after_heading_new_field_time();
     test_offline_beats_causal();
     test_batch_equals_streaming_and_restore();

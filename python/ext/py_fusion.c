@@ -264,6 +264,9 @@ static PyObject *lc_py_fusion_state_layout(PyObject *self, PyObject *args)
         {"heading_disturbance", int_format, offsetof(lc_fusion_state, heading_disturbance)},
         {"bias_uncertainty", "(3,)f8", offsetof(lc_fusion_state, bias_uncertainty)},
         {"heading_rate_rad_s", "f8", offsetof(lc_fusion_state, heading_rate_rad_s)},
+        {"heading_lag_s", "f8", offsetof(lc_fusion_state, heading_lag_s)},
+        {"heading_fit_lag_error", "f8", offsetof(lc_fusion_state, heading_fit_lag_error)},
+        {"heading_fit_lag_squared", "f8", offsetof(lc_fusion_state, heading_fit_lag_squared)},
     };
     return lc_py_layout(fields, sizeof fields / sizeof fields[0], sizeof(lc_fusion_state));
 }

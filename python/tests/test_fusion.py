@@ -404,7 +404,7 @@ def test_ten_second_horizontal_disturbance_keeps_the_heading():
     assert not diag["magnetic_disturbance"].any()
     assert diag["heading_disturbance"][mask].mean() > 0.95
     assert not diag["heading_disturbance"][scenario.time_s > 20.0][~mask[scenario.time_s > 20.0]].any()
-    # Measured (seed 1): at most 1.06 degrees during, 0.49 rms after.
+    # Measured (seed 1): at most 0.19 degrees during, 0.09 rms after.
     assert np.abs(error[mask]).max() < 2.0
     after = scenario.time_s >= scenario.stop_s
     assert np.sqrt(np.mean(error[after] ** 2)) < 1.0
@@ -417,13 +417,58 @@ def test_thirty_second_horizontal_disturbance_stays_bounded_and_recovers():
     scenario, error, diag = _disturbance_run(30.0)
     mask, t = scenario.disturbed, scenario.time_s
     # Gyroscope alone for 30 s with the bias learned in motion: measured at
-    # most 2.7 degrees (seed 1); recovery (|error| < 2 degrees for good)
-    # 4.2 s after the end.
+    # most 0.76 degrees (seed 1); recovery (|error| < 2 degrees for good)
+    # 0 s after the end.
     assert np.abs(error[mask]).max() < 5.0
     late = np.flatnonzero((t >= scenario.stop_s) & (np.abs(error) >= 2.0))
     recovery_s = (t[late[-1]] - scenario.stop_s) if late.size else 0.0
     assert recovery_s < 10.0
     assert not diag["heading_disturbance"][t > scenario.stop_s + 1.0].any()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_sixty_second_horizontal_disturbance_drifts_a_bounded_amount(seed):
+    # The bench's case: 60 s of a world-fixed +20 µT horizontal field (40.7
+    # degrees of heading) from 40 s of 140 s. The heading runs on the
+    # gyroscope alone through it; the drift estimate keeps the expected
+    # innovation on the drift, so the 41 degrees are never taken. Measured
+    # (seeds 0-5): peak |error| from the start on 6.2, 13.0, 5.2, 3.3, 1.9,
+    # 1.3 degrees (seed 1: its first 20 s of field are rejected by the
+    # norm/dip test, so the error before the disturbance already reaches
+    # 19.2 degrees); 99 % of the disturbed samples flagged; at most 2.1
+    # degrees over the last 10 s. Before the drift fit, seed 1 took the
+    # disturbance 55 s in and ended 60-70 degrees off.
+    scenario = orientation.disturbance_scenario(140.0, 60.0, rate=RATE, seed=seed)
+    q, diag = orientation.fusion(scenario.gyroscope, scenario.accelerometer, scenario.magnetometer, rate=RATE,
+                                 diagnostics=True)
+    error = heading_error_deg(q, scenario.orientation)
+    mask, t = scenario.disturbed, scenario.time_s
+    assert np.abs(error[t >= scenario.start_s]).max() < 16.0
+    assert diag["heading_disturbance"][mask].mean() > 0.95
+    assert not diag["heading_disturbance"][(t > 20.0) & ~mask].any()
+    assert np.abs(error[t >= t[-1] - 10.0]).max() < 3.0
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_large_unlearned_bias_on_a_never_resting_sensor_converges(seed):
+    # Each gyroscope axis biased uniformly within ±6 deg/s, no rest, no
+    # disturbance. The heading test's drift estimate follows the
+    # correction's start and the bias learned in motion, so the clean field
+    # is kept. Measured (seeds 0-7): total error rms over 60-120 s 1.4,
+    # 0.6, 1.8, 1.6, 1.7, 5.4, 1.2, 1.4 degrees, at most 6.1 degrees over
+    # 90-120 s; worst bias axis at 120 s 0.05-0.66 deg/s. Before, seeds 0
+    # and 6 rejected the field for good (99 and 89 degrees).
+    scenario = orientation.disturbance_scenario(120.0, 0.0, rate=RATE, seed=seed, gyroscope_bias_deg_s=6.0)
+    q, diag = orientation.fusion(scenario.gyroscope, scenario.accelerometer, scenario.magnetometer, rate=RATE,
+                                 diagnostics=True)
+    t = scenario.time_s
+    total = angle_deg(q, rotation(scenario.orientation))
+    assert np.sqrt(np.mean(total[t >= 60.0] ** 2)) < 7.0
+    assert total[t >= 90.0].max() < 8.0
+    assert np.degrees(np.abs(diag["bias_rad_s"][-1] - scenario.gyroscope_bias_rad_s)).max() < 1.0
+    # The field is used most of the time after 60 s (measured: never
+    # rejected on seven seeds, 7 % of the samples on seed 5).
+    assert diag["heading_disturbance"][t >= 60.0].mean() < 0.2
 
 
 def test_offline_beats_causal_and_is_reachable_from_estimate():

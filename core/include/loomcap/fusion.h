@@ -22,16 +22,20 @@
  *   norm or dip departs from the learned reference norm and dip by more than
  *   the thresholds; a new field consistent for new_field_time_s becomes the
  *   reference.
- * - A sample that passes the norm and dip test but whose heading target
- *   departs from the gyroscope-propagated heading by more than
- *   heading_tolerance_rad plus tau_magnetometer_s times the low-pass rate
- *   of the heading correction (the lag behind a drift it is following,
- *   e.g. an unlearned bias) plus a drift allowance (growing by
- *   heading_drift_rad_s and that rate while the heading runs on the
- *   gyroscope alone, shrinking with tau_magnetometer_s once it is corrected
- *   again) is rejected too (heading disturbance: a world-fixed
- *   field that turns the heading without changing norm or dip much). A
- *   rejected heading that stays self-consistent for heading_new_field_time_s
+ * - A sample that passes the norm and dip test but whose heading innovation
+ *   departs from the one expected of the drift the correction follows (an
+ *   unlearned bias) by more than heading_tolerance_rad plus a drift
+ *   allowance is rejected too (heading disturbance: a world-fixed field
+ *   that turns the heading without changing norm or dip much). The drift d
+ *   is a least-squares fit (forgetting with 2 tau_magnetometer_s) of the
+ *   accepted innovations on the loop's lag behind a ramp (tracked from the
+ *   correction's gains, so the running-mean start does not bias it); a
+ *   change of the bias estimate shifts it by that change about the
+ *   vertical at once. The expected innovation is d times that lag, which
+ *   grows by dt while the heading runs on the gyroscope alone; the
+ *   allowance grows then by heading_drift_rad_s plus |d| and shrinks with
+ *   tau_magnetometer_s once the heading is corrected again. A rejected
+ *   heading that stays self-consistent for heading_new_field_time_s
  *   becomes the heading (a new environment).
  * - The bias has an uncertainty per axis, starting at bias_max_rad_s (the
  *   part's offset range). At rest (gyroscope and accelerometer steady and
@@ -46,7 +50,7 @@
  *   into the sensor frame and divided by dt, are the rate the gyroscope
  *   missed, each through its regressor (the levelled axes in sensor
  *   coordinates low-pass filtered like the correction itself). Each gain's
- *   time constant starts at twice the lag of its loop (tau_accelerometer_s,
+ *   time constant starts at the lag of its loop (tau_accelerometer_s,
  *   tau_magnetometer_s) and grows by half the time it has fed the bias up
  *   to tau_bias_motion_s / tau_bias_heading_s; a bias learned at rest
  *   (rest_time_s + 3 tau_bias_s) sets both to the settled gains.
@@ -137,7 +141,10 @@ typedef struct lc_fusion_state {
     double turn_regressor[3];          /**< Low-pass levelled z axis in sensor coordinates (heading's gain), 1. */
     int heading_disturbance;           /**< 1 when the last sample's heading was rejected. */
     double bias_uncertainty[3];        /**< Uncertainty of each bias axis as a fraction of bias_max_rad_s, 1 (1 at init). */
-    double heading_rate_rad_s;         /**< Low-pass rate of the heading correction (the drift it follows), rad/s. */
+    double heading_rate_rad_s;         /**< Heading drift the correction follows (fit of the innovations on the loop's lag), rad/s. */
+    double heading_lag_s;              /**< Lag of the heading correction behind a drift: the innovation a drift d leaves is d (lag + dt), s. */
+    double heading_fit_lag_error;      /**< Forgetting sum of innovation times lag of the drift fit, rad s. */
+    double heading_fit_lag_squared;    /**< Forgetting sum of squared lags of the drift fit, s^2. */
 } lc_fusion_state;
 
 /** What the filter knows, for display and tests. */
