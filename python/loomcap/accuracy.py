@@ -319,8 +319,9 @@ def node_orientations_from_bridge(
         (:meth:`~loomcap.imucal.NodeCalibration.apply_accelerometer`,
         :meth:`~loomcap.imucal.NodeCalibration.apply_gyroscope`) before the
         method runs; a node sending v1/v3 packets but missing from the
-        mapping is a :class:`~loomcap.errors.ConfigError`. None: no
-        correction.
+        mapping is a :class:`~loomcap.errors.ConfigError`, and so is a
+        node sending v2 packets (its quaternion was computed on the node,
+        where its calibration belongs). None: no correction.
 
     Returns
     -------
@@ -356,6 +357,10 @@ def node_orientations_from_bridge(
         kinds = records["kind"][rows]
         v2 = kinds == onbody.KIND_V2
         if v2.all():
+            if sensor_calibration is not None:
+                raise ConfigError(f"sensor_calibration: node 0x{int(node):02X} sends v2 packets, its own "
+                                  "quaternion: a node calibration belongs on the node (lc_node_settings."
+                                  "calibration, docs/firmware.md), not on its output")
             q = np.full((count - start, 4), np.nan)
             q[index - start] = si["quaternion"][rows]
             out[start:, column] = quat.normalize(_fill_rows(q, index - start))

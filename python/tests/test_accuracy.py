@@ -302,6 +302,12 @@ def test_v2_packets_give_the_nodes_own_quaternions():
     ours = acc.node_orientations_from_run(recording)
     sent = recording.si.quaternion
     assert same_rotation(ours.quaternions.reshape(-1, 4), quat.normalize(sent.reshape(-1, 4)), 1e-12)
+    # a node calibration cannot be applied to a quaternion the node computed itself
+    from loomcap.imucal import NodeCalibration
+
+    calibrations = {node: NodeCalibration.identity() for node in recording.node_ids}
+    with pytest.raises(ConfigError, match="sends v2 packets"):
+        acc.node_orientations_from_run(recording, sensor_calibration=calibrations)
 
 
 # --------------------------------------------------------------------------
