@@ -365,6 +365,7 @@ static double lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains
         s->heading_correction_rad = lc_fusion_wrap(target);
         s->magnetic_disturbance = 0;
         s->candidate_duration_s = 0.0;
+        s->magnetic_reference_accepted_s = dt_s;
         *flags |= LC_FUSION_FLAG_MAGNETOMETER_USED;
         return 0.0;
     }
@@ -374,6 +375,7 @@ static double lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains
     if (accepted) {
         s->magnetic_disturbance = 0;
         s->candidate_duration_s = 0.0;
+        s->magnetic_reference_accepted_s += dt_s;
         double error = lc_fusion_wrap(target - s->heading_correction_rad);
         if (!lc_fusion_heading_check(p, g, s, error, dt_s)) {
             *flags |= LC_FUSION_FLAG_HEADING_DISTURBANCE;
@@ -422,16 +424,32 @@ static double lc_fusion_heading(const lc_fusion_params *p, const lc_fusion_gains
         s->candidate_duration_s = dt_s;
         return 0.0;
     }
-    s->candidate_norm_uT += g->magnetic_reference * (norm - s->candidate_norm_uT);
-    s->candidate_dip_rad += g->magnetic_reference * (dip - s->candidate_dip_rad);
     s->candidate_duration_s += dt_s;
-    if (s->candidate_duration_s >= p->new_field_time_s) {
-        /* A new, steady field: it becomes the reference and the heading
-         * correction restarts as a running mean. */
+    /* The candidate's norm and dip: the running mean of its samples, then
+     * a low-pass of tau_magnetic_reference_s. */
+    double kc = s->candidate_duration_s > 0.0 ? dt_s / s->candidate_duration_s : 1.0;
+    if (kc < g->magnetic_reference) kc = g->magnetic_reference;
+    s->candidate_norm_uT += kc * (norm - s->candidate_norm_uT);
+    s->candidate_dip_rad += kc * (dip - s->candidate_dip_rad);
+    /* A provisional reference (it has accepted less than
+     * tau_accelerometer_s of samples: e.g. one taken from a moving start,
+     * with the inclination of a few specific forces) gives way to a
+     * candidate self-consistent for tau_accelerometer_s longer than the
+     * reference has accepted samples; a confirmed one only to a candidate
+     * steady for new_field_time_s. */
+    int provisional = s->magnetic_reference_accepted_s < p->tau_accelerometer_s;
+    double needed = p->new_field_time_s;
+    if (provisional && p->tau_accelerometer_s + s->magnetic_reference_accepted_s < needed)
+        needed = p->tau_accelerometer_s + s->magnetic_reference_accepted_s;
+    if (s->candidate_duration_s >= needed) {
+        /* A new, steady field: it becomes the (provisional) reference and,
+         * unless it only replaces a provisional one, the heading correction
+         * restarts as a running mean. */
         s->magnetic_norm_uT = s->candidate_norm_uT;
         s->magnetic_dip_rad = s->candidate_dip_rad;
         s->candidate_duration_s = 0.0;
-        lc_fusion_restart_heading(s);
+        s->magnetic_reference_accepted_s = 0.0;
+        if (!provisional) lc_fusion_restart_heading(s);
     }
     return 0.0;
 }

@@ -200,6 +200,55 @@ static void test_magnetic_disturbance_is_rejected(void)
     CHECK_EQ_INT(s.magnetic_disturbance, 0);
 }
 
+/* A reference that has accepted less than tau_accelerometer_s (3 s) of
+ * samples is provisional: a candidate self-consistent for tau_accelerometer_s
+ * longer than that replaces it, without restarting the heading. One that has
+ * accepted more is confirmed and holds for new_field_time_s (20 s). */
+static void test_provisional_reference_gives_way(void)
+{
+    lc_fusion_params p = lc_fusion_default_params();
+    lc_fusion_state s;
+    lc_fusion_diagnostics d;
+    CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
+    lc_quat truth = lc_quat_from_heading_pitch_roll(30.0 * DEG, 0.0, 0.0);
+    double w[3] = {0.0, 0.0, 0.0}, f[3], m[3];
+    readings(truth, f, m);
+    /* The first sample's field has 25 uT more along sensor x (norm 62 uT,
+     * heading 16.3 deg off): it becomes the reference, and every clean
+     * sample after it is rejected (norm 50 uT, 20 % off). */
+    double disturbed[3] = {m[0] + 25.0, m[1], m[2]};
+    lc_quat q = lc_quat_identity();
+    CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, disturbed, 1.0 / RATE_HZ, &q), LC_OK);
+    CHECK_EQ_INT(lc_fusion_get_diagnostics(&s, &d), LC_OK);
+    CHECK(d.magnetic_norm_uT > 60.0);
+    /* It accepted 0.01 s: the clean field is taken once it has stayed
+     * consistent for 3.01 s, i.e. at sample 301 or 302. */
+    for (int k = 1; k < 1000; k++) {
+        CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, m, 1.0 / RATE_HZ, &q), LC_OK);
+        if (k < 300) CHECK_EQ_INT(s.magnetic_disturbance, 1);
+        if (k > 302) CHECK_EQ_INT(s.magnetic_disturbance, 0);
+    }
+    CHECK_EQ_INT(lc_fusion_get_diagnostics(&s, &d), LC_OK);
+    CHECK_NEAR(d.magnetic_norm_uT, FIELD_UT, 1e-9);
+    CHECK_NEAR(d.magnetic_dip_rad, DIP, 1e-9);
+    /* The heading's running mean went on (no restart): the first target's
+     * 16.3 deg weigh 1/699 after 698 clean samples, 0.023 deg. */
+    double error = rotation_distance(q, truth);
+    CHECK(error > 0.01 * DEG && error < 0.04 * DEG);
+
+    /* Confirmed after 4 s of clean field: a magnet is rejected for 20 s. */
+    CHECK_EQ_INT(lc_fusion_init(&s), LC_OK);
+    for (int k = 0; k < 400; k++) CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, m, 1.0 / RATE_HZ, &q), LC_OK);
+    for (int k = 0; k < 1990; k++) {
+        CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, disturbed, 1.0 / RATE_HZ, &q), LC_OK);
+        CHECK_EQ_INT(s.magnetic_disturbance, 1);
+    }
+    CHECK(rotation_distance(q, truth) < 1e-9);
+    for (int k = 0; k < 20; k++)
+        CHECK_EQ_INT(lc_fusion_update(&p, &s, w, f, disturbed, 1.0 / RATE_HZ, &q), LC_OK);
+    CHECK_EQ_INT(s.magnetic_disturbance, 0);
+}
+
 /* A sensor that never rests and turns about all axes: heading 0.5 t,
  * pitch 20 deg sin(0.9 t), roll 25 deg sin(1.3 t) (t in s). truth(t) and the
  * sensor-frame rate at t from the ZYX kinematics. */
@@ -651,6 +700,7 @@ int main(int argc, char **argv)
     test_constant_rate_is_tracked();
     test_bias_is_learned_at_rest();
     test_magnetic_disturbance_is_rejected();
+    test_provisional_reference_gives_way();
     test_bias_is_learned_in_motion();
     test_tilt_correction_matches_its_regressor();
     test_horizontal_disturbance_is_bridged();

@@ -267,6 +267,7 @@ static PyObject *lc_py_fusion_state_layout(PyObject *self, PyObject *args)
         {"heading_lag_s", "f8", offsetof(lc_fusion_state, heading_lag_s)},
         {"heading_fit_lag_error", "f8", offsetof(lc_fusion_state, heading_fit_lag_error)},
         {"heading_fit_lag_squared", "f8", offsetof(lc_fusion_state, heading_fit_lag_squared)},
+        {"magnetic_reference_accepted_s", "f8", offsetof(lc_fusion_state, magnetic_reference_accepted_s)},
     };
     return lc_py_layout(fields, sizeof fields / sizeof fields[0], sizeof(lc_fusion_state));
 }

@@ -432,21 +432,43 @@ def test_sixty_second_horizontal_disturbance_drifts_a_bounded_amount(seed):
     # degrees of heading) from 40 s of 140 s. The heading runs on the
     # gyroscope alone through it; the drift estimate keeps the expected
     # innovation on the drift, so the 41 degrees are never taken. Measured
-    # (seeds 0-5): peak |error| from the start on 6.2, 13.0, 5.2, 3.3, 1.9,
-    # 1.3 degrees (seed 1: its first 20 s of field are rejected by the
-    # norm/dip test, so the error before the disturbance already reaches
-    # 19.2 degrees); 99 % of the disturbed samples flagged; at most 2.1
-    # degrees over the last 10 s. Before the drift fit, seed 1 took the
-    # disturbance 55 s in and ended 60-70 degrees off.
+    # (seeds 0-5): peak |error| from the start on 6.2, 3.2, 5.2, 3.3, 1.9,
+    # 1.3 degrees; 99 % of the disturbed samples flagged; at most 0.6
+    # degrees over the last 10 s. Before the provisional reference, seed 1
+    # rejected its first 20 s of field (13.0 degrees peak, 2.1 over the
+    # last 10 s); before the drift fit, it took the disturbance 55 s in and
+    # ended 60-70 degrees off.
     scenario = orientation.disturbance_scenario(140.0, 60.0, rate=RATE, seed=seed)
     q, diag = orientation.fusion(scenario.gyroscope, scenario.accelerometer, scenario.magnetometer, rate=RATE,
                                  diagnostics=True)
     error = heading_error_deg(q, scenario.orientation)
     mask, t = scenario.disturbed, scenario.time_s
-    assert np.abs(error[t >= scenario.start_s]).max() < 16.0
+    assert np.abs(error[t >= scenario.start_s]).max() < 8.0
     assert diag["heading_disturbance"][mask].mean() > 0.95
     assert not diag["heading_disturbance"][(t > 20.0) & ~mask].any()
     assert np.abs(error[t >= t[-1] - 10.0]).max() < 3.0
+
+
+def test_moving_start_takes_a_provisional_reference():
+    # Seed 1 of the 60 s case starts moving: the first sample's inclination
+    # (one specific force with body acceleration in it) puts its dip more
+    # than 10 degrees off. That reference has accepted less than
+    # tau_accelerometer_s (3 s) of samples, so it is provisional: the
+    # consistent field replaces it after 3 s, not new_field_time_s (20 s).
+    # Measured: the field is rejected from 0.34 s to 3.68 s only; heading
+    # error before the disturbance at most 13.0 degrees (the first seconds,
+    # on the gyroscope) and 2.5 degrees from 5 s on. With the first
+    # sample's reference kept for 20 s: 19.2 degrees from 5 s on.
+    scenario = orientation.disturbance_scenario(140.0, 60.0, rate=RATE, seed=1)
+    q, diag = orientation.fusion(scenario.gyroscope, scenario.accelerometer, scenario.magnetometer, rate=RATE,
+                                 diagnostics=True)
+    error = heading_error_deg(q, scenario.orientation)
+    t = scenario.time_s
+    rejected = diag["magnetic_disturbance"]
+    assert rejected[(t >= 0.5) & (t < 3.0)].all()
+    assert not rejected[t >= 5.0].any()
+    assert np.abs(error[(t >= 5.0) & (t < scenario.start_s)]).max() < 5.0
+    assert np.abs(error[t < scenario.start_s]).max() < 16.0
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -455,8 +477,8 @@ def test_large_unlearned_bias_on_a_never_resting_sensor_converges(seed):
     # disturbance. The heading test's drift estimate follows the
     # correction's start and the bias learned in motion, so the clean field
     # is kept. Measured (seeds 0-7): total error rms over 60-120 s 1.4,
-    # 0.6, 1.8, 1.6, 1.7, 5.4, 1.2, 1.4 degrees, at most 6.1 degrees over
-    # 90-120 s; worst bias axis at 120 s 0.05-0.66 deg/s. Before, seeds 0
+    # 0.6, 1.8, 1.6, 1.7, 4.1, 1.2, 1.6 degrees, at most 4.8 degrees over
+    # 90-120 s; worst bias axis at 120 s 0.05-0.62 deg/s. Before, seeds 0
     # and 6 rejected the field for good (99 and 89 degrees).
     scenario = orientation.disturbance_scenario(120.0, 0.0, rate=RATE, seed=seed, gyroscope_bias_deg_s=6.0)
     q, diag = orientation.fusion(scenario.gyroscope, scenario.accelerometer, scenario.magnetometer, rate=RATE,
@@ -467,7 +489,7 @@ def test_large_unlearned_bias_on_a_never_resting_sensor_converges(seed):
     assert total[t >= 90.0].max() < 8.0
     assert np.degrees(np.abs(diag["bias_rad_s"][-1] - scenario.gyroscope_bias_rad_s)).max() < 1.0
     # The field is used most of the time after 60 s (measured: never
-    # rejected on seven seeds, 7 % of the samples on seed 5).
+    # rejected on seven seeds, 4 % of the samples on seed 5).
     assert diag["heading_disturbance"][t >= 60.0].mean() < 0.2
 
 

@@ -21,7 +21,12 @@
  *   tau_magnetometer_s. A sample is rejected (magnetic disturbance) when its
  *   norm or dip departs from the learned reference norm and dip by more than
  *   the thresholds; a new field consistent for new_field_time_s becomes the
- *   reference.
+ *   reference. The first reference is the first sample's, and a reference
+ *   is provisional until it has accepted tau_accelerometer_s of samples: a
+ *   candidate field self-consistent for tau_accelerometer_s plus the time
+ *   it has accepted replaces it (the heading correction goes on), so a
+ *   moving start's first dip, off with the inclination of one specific
+ *   force, is not kept for new_field_time_s.
  * - A sample that passes the norm and dip test but whose heading innovation
  *   departs from the one expected of the drift the correction follows (an
  *   unlearned bias) by more than heading_tolerance_rad plus a drift
@@ -81,7 +86,7 @@ extern "C" {
 
 /** Settings of the filter; lc_fusion_default_params() gives the defaults listed. */
 typedef struct lc_fusion_params {
-    double tau_accelerometer_s;     /**< Delay at DC of the inertial-frame specific force's second-order Butterworth low-pass (corner sqrt(2)/tau rad/s), s (3.0). */
+    double tau_accelerometer_s;     /**< Delay at DC of the inertial-frame specific force's second-order Butterworth low-pass (corner sqrt(2)/tau rad/s); also the accepted time after which a norm/dip reference is confirmed, s (3.0). */
     double tau_magnetometer_s;      /**< Time constant of the heading correction, s (9.0). */
     double rest_gyroscope_rad_s;    /**< Rest: largest |omega - lowpass(omega)|, rad/s (0.035, 2 deg/s). */
     double rest_accelerometer_m_s2; /**< Rest: largest |f - lowpass(f)|, m/s^2 (0.5). */
@@ -145,6 +150,7 @@ typedef struct lc_fusion_state {
     double heading_lag_s;              /**< Lag of the heading correction behind a drift: the innovation a drift d leaves is d (lag + dt), s. */
     double heading_fit_lag_error;      /**< Forgetting sum of innovation times lag of the drift fit, rad s. */
     double heading_fit_lag_squared;    /**< Forgetting sum of squared lags of the drift fit, s^2. */
+    double magnetic_reference_accepted_s; /**< Time of samples the norm/dip reference has accepted since it was taken, s (provisional below tau_accelerometer_s). */
 } lc_fusion_state;
 
 /** What the filter knows, for display and tests. */
