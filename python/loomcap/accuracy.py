@@ -435,16 +435,37 @@ def node_orientations_from_run(run: Any, *, integration: str = "trapezoidal",
     gives the error floor of the loose garment and the markers, which no
     orientation method can go below."""
     if method == "truth":
-        nodes = sorted(run.layout.nodes, key=lambda node: node.id)
-        order = [list(run.node_names).index(node.name) for node in nodes]
-        truth = np.asarray(run.truth.node_orientation, dtype=float)[:, order]
-        return NodeOrientations(time_s=np.arange(truth.shape[0]) / float(run.samples.sync_rate_hz),
-                                names=tuple(node.name for node in nodes), quaternions=truth)
+        return true_node_orientations(run.node_ids, run.node_names, run.truth.node_orientation,
+                                      run.samples.sync_rate_hz)
     names = {node.id: node.name for node in run.layout.nodes}
     declination = programmed_declination(run.params) if method == "fusion" else 0.0
     return node_orientations_from_bridge(run.bridge, sync_rate_hz=run.samples.sync_rate_hz, names=names,
                                          integration=integration, method=method, declination_rad=declination,
                                          sensor_calibration=sensor_calibration)
+
+
+def true_node_orientations(node_ids: Sequence[int], node_names: Sequence[str], quaternions: Any,
+                           sync_rate_hz: float) -> NodeOrientations:
+    """The simulator's true node orientations as the methods' results are laid out.
+
+    Parameters
+    ----------
+    node_ids, node_names : sequence, length N
+        The nodes along axis 1 of ``quaternions``.
+    quaternions : array_like, shape (K, N, 4)
+        True ``q_node→W`` at the sync pulses (W is NED with true north).
+    sync_rate_hz : float
+        The sync rate, Hz: sample k at ``k / sync_rate_hz`` s.
+
+    Returns
+    -------
+    NodeOrientations
+        Nodes in ascending ID order, as :func:`node_orientations_from_bridge` gives them.
+    """
+    q = np.asarray(quaternions, dtype=float)
+    order = np.argsort(np.asarray(node_ids), kind="stable")
+    return NodeOrientations(time_s=np.arange(q.shape[0]) / float(sync_rate_hz),
+                            names=tuple(node_names[i] for i in order), quaternions=q[:, order])
 
 
 #: Orientation methods of :func:`node_orientations_from_bridge`.
@@ -2029,9 +2050,7 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
         raise ConfigError(f"byte_path: expected one of {', '.join(BYTE_PATHS)}, got {byte_path!r}")
     if not isinstance(method, str) or not method:
         raise ConfigError(f"method: expected the name of an orientation method, got {method!r}")
-    if sensor_calibration not in SENSOR_CALIBRATIONS:
-        raise ConfigError(f"sensor_calibration: expected None or one of "
-                          f"{', '.join(c for c in SENSOR_CALIBRATIONS if c)}, got {sensor_calibration!r}")
+    check_sensor_calibration(sensor_calibration)
     total = len(chosen) * len(test_numbers)
     rows = []
     done = 0
@@ -2073,6 +2092,14 @@ def run_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range(1,
 SENSOR_CALIBRATIONS = (None, "six-position", "full")
 
 
+def check_sensor_calibration(kind: Any) -> None:
+    """Raise :class:`~loomcap.errors.ConfigError` unless ``kind`` is one of
+    :data:`SENSOR_CALIBRATIONS` (before any recording is made)."""
+    if kind not in SENSOR_CALIBRATIONS:
+        raise ConfigError(f"sensor_calibration: expected None or one of "
+                          f"{', '.join(c for c in SENSOR_CALIBRATIONS if c)}, got {kind!r}")
+
+
 def calibrate_sensors(garment: Any, kind: str | None, *, seed: int) -> dict[int, Any] | None:
     """The node calibrations a lab would measure for ``garment`` before a session.
 
@@ -2094,9 +2121,7 @@ def calibrate_sensors(garment: Any, kind: str | None, *, seed: int) -> dict[int,
     -------
     dict of int to loomcap.imucal.NodeCalibration, or None
     """
-    if kind not in SENSOR_CALIBRATIONS:
-        raise ConfigError(f"sensor_calibration: expected None or one of "
-                          f"{', '.join(c for c in SENSOR_CALIBRATIONS if c)}, got {kind!r}")
+    check_sensor_calibration(kind)
     if kind is None:
         return None
     from loomcap.imucal import calibrate_garment

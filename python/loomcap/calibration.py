@@ -1240,9 +1240,7 @@ def calibrated_study(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = r
     if method == "fusion" and garment_params.packet_version != 3:
         raise ConfigError("method: 'fusion' needs the raw magnetometer of v3 packets; pass "
                           f"params with packet_version=3 (got {garment_params.packet_version})")
-    if sensor_calibration not in accuracy.SENSOR_CALIBRATIONS:
-        raise ConfigError(f"sensor_calibration: expected None or one of "
-                          f"{', '.join(c for c in accuracy.SENSOR_CALIBRATIONS if c)}, got {sensor_calibration!r}")
+    accuracy.check_sensor_calibration(sensor_calibration)
     analysis = accuracy.AnalysisParams() if analysis is None else analysis
     variability = HumanVariability()
     legs = ("thigh", "shank", "foot")

@@ -607,13 +607,13 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
                 recording = read_recording(root / files["recording"])
                 durations.add(recording.metadata.get("duration_s"))
                 names = dict(zip(recording.node_ids, recording.node_names))
-                bridge = (root / files["bridge"]).read_bytes() if "bridge" in files else recording.bridge
-                node_options = dict(options)
-                if node_calibration:
-                    node_options["sensor_calibration"] = calibrations[files["node_calibration"]]
                 if method == "truth":
                     orientations = _recorded_truth(recording)
                 else:
+                    bridge = (root / files["bridge"]).read_bytes() if "bridge" in files else recording.bridge
+                    node_options = dict(options)
+                    if node_calibration:
+                        node_options["sensor_calibration"] = calibrations[files["node_calibration"]]
                     orientations = accuracy.node_orientations_from_bridge(
                         bridge, sync_rate_hz=recording.sync_rate_hz, names=names, **node_options)
                 mapping = compare.recording_mapping(recording)
@@ -643,16 +643,12 @@ def analyse_recordings(directory: str | os.PathLike[str], *, tests: Sequence[int
 
 def _recorded_truth(recording: Any) -> accuracy.NodeOrientations:
     """The simulator's true node orientations a recording carries
-    (``truth/node_orientation``, q_node→W, W NED with true north) as
-    :func:`loomcap.accuracy.node_orientations_from_run` gives them for
-    ``method="truth"``: nodes in ascending ID order, sample k at k / rate."""
+    (``truth/node_orientation``), as ``method="truth"`` of
+    :func:`loomcap.accuracy.node_orientations_from_run` gives them."""
     q = recording.truth.get("node_orientation")
     if q is None:
         raise InputError(f"{recording.path}: no truth/node_orientation: the floor needs a simulated recording")
-    q = np.asarray(q, dtype=float)
-    order = np.argsort(np.asarray(recording.node_ids))
-    return accuracy.NodeOrientations(time_s=np.arange(q.shape[0]) / float(recording.sync_rate_hz),
-                                     names=tuple(recording.node_names[i] for i in order), quaternions=q[:, order])
+    return accuracy.true_node_orientations(recording.node_ids, recording.node_names, q, recording.sync_rate_hz)
 
 
 # --------------------------------------------------------------------------
