@@ -754,6 +754,20 @@ class _Draws:
         return value
 
 
+def _subject_traits(rng: np.random.Generator,
+                    variability: HumanVariability) -> tuple[_Draws, float, float, float, float]:
+    """A subject's habits from the subject's own stream: the draws left for
+    other traits, habitual torso lean forward and sideways (rad), tremor
+    frequency (Hz) and sway scale."""
+    draws = _Draws(rng, 8)
+    lean_forward = variability.torso_lean_sd * draws.n()
+    lean_side = 0.5 * variability.torso_lean_sd * draws.n()
+    f_low, f_high = variability.tremor_frequency_range_hz
+    tremor_hz = f_low + (f_high - f_low) * draws.u()
+    sway_scale = math.exp(0.25 * draws.n())
+    return draws, lean_forward, lean_side, tremor_hz, sway_scale
+
+
 def _arm_pose(
     pose: Pose, side: str, posture: str, draws: _Draws, sd: float, *, bend: float | None = None
 ) -> Pose:
@@ -898,12 +912,7 @@ def thesis_test(
         raise ConfigError(f"rng: expected a numpy.random.Generator, got {type(trial).__name__}")
 
     # the subject's traits
-    traits = _Draws(subject, 8)
-    lean_forward = var.torso_lean_sd * traits.n()
-    lean_side = 0.5 * var.torso_lean_sd * traits.n()
-    f_low, f_high = var.tremor_frequency_range_hz
-    tremor_hz = f_low + (f_high - f_low) * traits.u()
-    sway_scale = math.exp(0.25 * traits.n())
+    traits, lean_forward, lean_side, tremor_hz, sway_scale = _subject_traits(subject, var)
     tempo = traits.u()
 
     draws = _Draws(trial, 256)
@@ -1168,12 +1177,7 @@ def calibration_sequence(
         _seed_sequence(subject_seed, "subject_seed", 2))
     if not isinstance(trial, np.random.Generator):
         raise ConfigError(f"rng: expected a numpy.random.Generator, got {type(trial).__name__}")
-    traits = _Draws(subject, 8)
-    lean_forward = var.torso_lean_sd * traits.n()
-    lean_side = 0.5 * var.torso_lean_sd * traits.n()
-    f_low, f_high = var.tremor_frequency_range_hz
-    tremor_hz = f_low + (f_high - f_low) * traits.u()
-    sway_scale = math.exp(0.25 * traits.n())
+    _, lean_forward, lean_side, tremor_hz, sway_scale = _subject_traits(subject, var)
     draws = _Draws(trial, 512)
     sd = var.target_angle_sd
     deg = math.radians
