@@ -541,13 +541,12 @@ def run_garment(subjects: int = 5, tests=tuple(range(1, 9)), *, seed: int = 2011
         print(f"{row['label']:41s} " + " ".join(f"{v:11.2f}" for v in segment)
               + f" {row['mean_deg']:6.2f} {row['above_floor_deg']:6.2f} "
               + ("     —" if row["truth_mean_deg"] is None else f"{row['truth_mean_deg']:6.2f}"), flush=True)
-    by_label = {row["label"]: row for row in rows}
-    published = by_label["thesis method (as published)"]
-    for label in ("fusion, calibrated nodes", "fusion, calibrated nodes + segment cal."):
-        row = by_label[label]
-        print(f"{label}: {row['mean_deg'] / published['mean_deg']:.2f} x the published thesis method's segment "
-              f"error; above the floor {row['above_floor_deg']:.2f} deg against the thesis method's "
-              f"{by_label['thesis method (as published)' if row['mapping'] == 'thesis' else 'thesis method + segment calibration']['above_floor_deg']:.2f}")
+    thesis = {row["mapping"]: row for row in rows if row["method"] == "thesis"}
+    for row in rows:
+        if row["method"] == "fusion" and row["sensor_calibration"] is not None:
+            print(f"{row['label']}: {row['mean_deg'] / thesis['thesis']['mean_deg']:.2f} x the published thesis "
+                  f"method's segment error; above the floor {row['above_floor_deg']:.2f} deg against the thesis "
+                  f"method's {thesis[row['mapping']]['above_floor_deg']:.2f}")
     return {"subjects": int(subjects), "tests": list(tests), "environment": "lab", "packet_version": 3,
             "seed": seed, "columns": columns, "rows": rows}
 
