@@ -375,7 +375,8 @@ class CalibrationData:
     @classmethod
     def from_bridge(cls, bridge: bytes, layout: Any, *, sync_rate_hz: float | None = None,
                     integration: str = "trapezoidal", method: str = "thesis", declination_rad: float = 0.0,
-                    sensor_calibration: Mapping[int, Any] | None = None) -> CalibrationData:
+                    sensor_calibration: Mapping[int, Any] | None = None,
+                    orientations: Any = None) -> CalibrationData:
         """A take's data from its bridge stream, as the hub sees it.
 
         Orientations come from ``method`` per node
@@ -395,15 +396,18 @@ class CalibrationData:
             Default the layout's.
         integration, method, declination_rad, sensor_calibration
             As :func:`loomcap.accuracy.node_orientations_from_bridge`.
+        orientations : loomcap.accuracy.NodeOrientations, optional
+            The node orientations to use instead of the method's (nodes in
+            ascending ID order); the rates and forces still come from the
+            bridge.
         """
-        from loomcap.accuracy import node_orientations_from_bridge
-
         rate = float(layout.sync_rate_hz if sync_rate_hz is None else sync_rate_hz)
         names = {node.id: node.name for node in layout.nodes}
-        orientations = node_orientations_from_bridge(bridge, sync_rate_hz=rate, names=names,
-                                                     integration=integration, method=method,
-                                                     declination_rad=declination_rad,
-                                                     sensor_calibration=sensor_calibration)
+        if orientations is None:
+            orientations = accuracy.node_orientations_from_bridge(bridge, sync_rate_hz=rate, names=names,
+                                                                  integration=integration, method=method,
+                                                                  declination_rad=declination_rad,
+                                                                  sensor_calibration=sensor_calibration)
         records, _ = onbody.decode_bridge(bytes(bridge))
         si = onbody.to_si(records, None)
         sample = records["sample"].astype(np.int64)
@@ -426,10 +430,12 @@ class CalibrationData:
         accel[flat] = si["accelerometer"][rows]
         if sensor_calibration is not None:
             for k, node_id in enumerate(ids):
-                calibration = sensor_calibration[int(node_id)]  # every node checked by the orientations
-                cells = column == k
-                gyro[flat[cells]] = calibration.apply_gyroscope(gyro[flat[cells]])
-                accel[flat[cells]] = calibration.apply_accelerometer(accel[flat[cells]])
+                calibration = sensor_calibration.get(int(node_id))
+                if calibration is None:
+                    raise ConfigError(f"sensor_calibration: no calibration for node 0x{int(node_id):02X}")
+                cells = flat[flat % ids.shape[0] == k]  # this node's filled cells (flat is sorted, column is not)
+                gyro[cells] = calibration.apply_gyroscope(gyro[cells])
+                accel[cells] = calibration.apply_accelerometer(accel[cells])
         return cls(
             time_s=orientations.time_s, names=orientations.names,
             segments=tuple(by_name[n].segment for n in orientations.names),
@@ -446,14 +452,9 @@ class CalibrationData:
         ``method="truth"``: the true node orientations; the fusion filter's
         declination is the one the garment programs into its compasses)."""
         if method == "truth":  # the oracle's orientations with the take's own rates and forces
-            data = cls.from_bridge(run.bridge, run.layout, sync_rate_hz=run.samples.sync_rate_hz,
-                                   integration=integration, sensor_calibration=sensor_calibration)
-            truth = accuracy.node_orientations_from_run(run, method="truth")
-            q = np.full(data.quaternions.shape, np.nan)
-            k = min(q.shape[0], truth.quaternions.shape[0])
-            q[:k] = truth.quaternions[:k, [truth.names.index(n) for n in data.names]]
-            return cls(time_s=data.time_s, names=data.names, segments=data.segments, nominal=data.nominal,
-                       quaternions=q, gyroscope=data.gyroscope, accelerometer=data.accelerometer)
+            return cls.from_bridge(run.bridge, run.layout, sync_rate_hz=run.samples.sync_rate_hz,
+                                   sensor_calibration=sensor_calibration,
+                                   orientations=accuracy.node_orientations_from_run(run, method="truth"))
         declination = accuracy.programmed_declination(run.params) if method == "fusion" else 0.0
         return cls.from_bridge(run.bridge, run.layout, sync_rate_hz=run.samples.sync_rate_hz,
                                integration=integration, method=method, declination_rad=declination,

@@ -408,3 +408,47 @@ def test_full_body_take_calibrates_the_knees_and_ankles():
                                       np.array([1.0, 0.0, 0.0, 0.0]), degrees=True) for side in ("left", "right")}
     assert 80.0 < angle["left"].max() < 100.0 and 80.0 < angle["right"].max() < 100.0
     assert np.argmax(angle["left"]) < np.argmax(angle["right"])
+
+
+def test_take_data_applies_each_nodes_own_calibration():
+    from loomcap.imucal import NodeCalibration
+    from loomcap.motion import thesis_test
+
+    garment = VirtualGarment(SKELETON, None, GarmentParams(optical_enabled=False), seed=4)
+    run = garment.run(thesis_test(1, SKELETON, subject_seed=SUBJECT.seed, duration=1.0, rate=250.0,
+                                  rng=np.random.default_rng(2)))
+    plain = cal.CalibrationData.from_run(run)
+    # a distinct gyroscope zero and accelerometer offset per node, so a sample given another node's
+    # correction shows
+    calibrations = {node: NodeCalibration(np.full(3, 0.01 * k), np.ones(3), np.full(3, 0.001 * (k + 1)))
+                    for k, node in enumerate(run.node_ids)}
+    corrected = cal.CalibrationData.from_run(run, sensor_calibration=calibrations)
+    by_name = dict(zip(run.node_names, run.node_ids))
+    for j, name in enumerate(plain.names):
+        c = calibrations[by_name[name]]
+        np.testing.assert_allclose(corrected.gyroscope[:, j], plain.gyroscope[:, j] - c.gyroscope_zero_rad_s)
+        np.testing.assert_allclose(corrected.accelerometer[:, j],
+                                   plain.accelerometer[:, j] - c.accelerometer_offset_mps2)
+    with pytest.raises(ConfigError, match="no calibration for node"):
+        cal.CalibrationData.from_run(run, sensor_calibration={}, method="truth")
+    # the same bytes with the node frames of every pulse in reverse order and one frame sent twice:
+    # each node still gets its own correction
+    from loomcap import onbody
+    from loomcap.faults import frame_spans
+
+    starts, ends = frame_spans(run.bridge)
+    frames = [run.bridge[a:b] for a, b in zip(starts, ends)]
+    kinds = [int(onbody.decode_bridge(f)[0]["kind"][0]) for f in frames]
+    shuffled, group = [], []
+    for frame, kind in zip(frames, kinds):
+        if kind == onbody.KIND_SYNC:
+            shuffled += group[::-1] + [frame]
+            group = []
+        else:
+            group.append(frame)
+    shuffled += group[::-1]
+    first_node = next(i for i, k in enumerate(kinds) if k != onbody.KIND_SYNC and i > 0)
+    shuffled.insert(first_node, frames[first_node])
+    reordered = cal.CalibrationData.from_bridge(b"".join(shuffled), run.layout, sensor_calibration=calibrations)
+    np.testing.assert_allclose(reordered.gyroscope, corrected.gyroscope)
+    np.testing.assert_allclose(reordered.accelerometer, corrected.accelerometer)
