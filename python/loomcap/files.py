@@ -4,7 +4,9 @@ leaves nothing half-written.
 :func:`open_input` and :func:`read_input` read only regular files: a device,
 FIFO, socket or directory is refused by name instead of being read forever or
 waited on (``docs/reliability.md``); decode, the IMU and .sto readers, the recording
-readers and the mapping files go through them.
+readers and the mapping files go through them. Readers that open the path
+themselves (BVH, QTM, C3D, trajectories, layouts, calibrations) check it
+first with :func:`require_regular`.
 
 Every exporter of loomcap writes through :func:`atomic_path` or
 :func:`atomic_open`: the data goes to a temporary file beside the target,
@@ -100,11 +102,37 @@ def open_input(path: str | os.PathLike, what: str = "input"):
     handle = os.fdopen(fd, "rb")
     if not stat.S_ISREG(mode):
         handle.close()
-        kind = ("a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode)
-                else "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
-                else "a directory" if stat.S_ISDIR(mode) else "not a regular file")
-        raise InputError(f"{path}: {kind}, not a regular {what} file (copy the bytes to a file first)")
+        raise InputError(_not_regular(path, mode, what))
     return handle
+
+
+def _not_regular(path: str, mode: int, what: str) -> str:
+    import stat
+
+    kind = ("a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode)
+            else "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+            else "a directory" if stat.S_ISDIR(mode) else "not a regular file")
+    return f"{path}: {kind}, not a regular {what} file (copy the bytes to a file first)"
+
+
+def require_regular(path: str | os.PathLike, what: str = "input", error: type[Exception] = InputError) -> None:
+    """Refuses, before a reader opens it, a path that exists and is not a regular file.
+
+    For readers that open the path themselves (ezc3d, h5py, ``tomllib``):
+    a device, FIFO, socket or directory raises ``error`` naming the path and
+    what it is (as :func:`open_input` does); a missing path is left to the
+    reader, so its own "no such file" message stands.
+    """
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    except OSError as failure:
+        raise error(f"{os.fspath(path)}: cannot open ({failure.strerror or failure})") from None
+    if not stat.S_ISREG(mode):
+        raise error(_not_regular(os.fspath(path), mode, what))
 
 
 def read_input(path: str | os.PathLike, what: str = "input", limit: int | None = None) -> bytes:

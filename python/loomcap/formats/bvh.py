@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 from loomcap import quaternion as quat
 from loomcap.errors import ConfigError, DecodeError, EncodeError
 from loomcap.formats.bvh_fit import SPIKE_RATE_RAD_S, SPIKE_RUN_S, fit_frames
-from loomcap.files import atomic_open
+from loomcap.files import atomic_open, require_regular
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -436,6 +436,7 @@ def read_bvh(path: str | os.PathLike) -> BvhTake:
         file; the message names the file, the line and what is wrong.
     """
     source = os.fspath(path)
+    require_regular(source, "BVH", DecodeError)
     try:
         with open(path, "rb") as handle:
             data = handle.read()
@@ -1100,6 +1101,7 @@ def load_mapping(path: str | os.PathLike[str]) -> dict[str, BoneSource]:
     from loomcap.garment.body import SEGMENT_INDEX, SEGMENT_NAMES
 
     source = os.fspath(path)
+    require_regular(source, "mapping", ConfigError)
     try:
         with open(source, "rb") as handle:
             document = tomllib.load(handle)

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from loomcap.errors import DecodeError, EncodeError
-from loomcap.files import atomic_path
+from loomcap.files import atomic_path, require_regular
 from loomcap.garment.optical import MarkerData
 
 __all__ = ["read_c3d", "write_c3d"]
@@ -68,6 +68,7 @@ def _check_structure(path: str, *, rotations: bool = False) -> dict[str, Any]:
     """The checks ezc3d does not make; returns what later checks need (with
     ``rotations``, ROTATION data is let through and the parameters, byte
     order and processor are returned for its reader)."""
+    require_regular(path, "C3D", DecodeError)
     try:
         size = os.path.getsize(path)
         with open(path, "rb") as handle:

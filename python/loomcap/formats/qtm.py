@@ -26,7 +26,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from loomcap.errors import DecodeError, EncodeError, InputError
-from loomcap.files import atomic_open
+from loomcap.files import atomic_open, require_regular
 from loomcap.garment.optical import MarkerData
 
 __all__ = ["RigidBodyData", "read_qtm_3d", "read_qtm_6d", "write_qtm_3d", "write_qtm_6d", "qtm_euler_matrix"]
@@ -156,6 +156,7 @@ def _is_number(text: str) -> bool:
 
 
 def _split(path: str) -> _Parsed:
+    require_regular(path, "QTM", DecodeError)
     try:
         with open(path, "rb") as handle:
             raw = handle.read()

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from loomcap.errors import ConfigError, DecodeError, EncodeError
-from loomcap.files import atomic_path
+from loomcap.files import atomic_path, require_regular
 from loomcap.formats.qtm import _is_number
 
 __all__ = ["FRAMES", "FORMATS", "COLUMNS", "RigidBodyTrajectory", "read_trajectory", "write_trajectory"]
@@ -123,6 +123,7 @@ def read_trajectory(path: str | os.PathLike[str], *, body: str | None = None,
     chosen = _check_frame(frame)
     if not Path(name).exists():
         raise FileNotFoundError(2, "No such file or directory", name)
+    require_regular(name, "trajectory", DecodeError)
     kind = FORMATS.get(Path(name).suffix.lower())
     if kind is None:
         raise _fail(name, f"unknown trajectory format {Path(name).suffix or '(no suffix)'!r}: expected a QTM 6D "

@@ -29,6 +29,7 @@ from loomcap import quaternion as quat
 from loomcap.garment.body import GARMENT_HEIGHT_RANGE_M, SEGMENT_INDEX, SEGMENT_NAMES, Kinematics, Skeleton
 from loomcap.garment.icm_nodes import PART_FAMILIES
 from loomcap.errors import ConfigError
+from loomcap.files import require_regular
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -442,6 +443,7 @@ def load_layout(
             skeleton=skeleton,
         )
     path = Path(layout)
+    require_regular(path, "layout", ConfigError)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -467,6 +469,7 @@ def layout_parts(layout: str | Path = DEFAULT_LAYOUT) -> str:
         text = (resources.files("loomcap.garment") / "layouts" / f"{layout}.toml").read_text(encoding="utf-8")
     else:
         source = str(layout)
+        require_regular(source, "layout", ConfigError)
         try:
             text = Path(layout).read_text(encoding="utf-8")
         except FileNotFoundError:

@@ -29,7 +29,7 @@ import numpy as np
 from loomcap import __version__
 from loomcap.garment.body import SEGMENT_NAMES
 from loomcap.errors import DecodeError, EncodeError
-from loomcap.files import atomic_path
+from loomcap.files import atomic_path, require_regular
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "Recording", "write_recording", "read_recording"]
 
@@ -461,6 +461,7 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
     source = Path(os.fspath(path))
     if not source.exists():
         raise FileNotFoundError(2, "No such file or directory", str(source))
+    require_regular(source, "recording", DecodeError)
     try:
         handle = h5py.File(source, "r")
     except OSError:

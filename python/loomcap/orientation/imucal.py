@@ -579,6 +579,9 @@ def load_calibrations(path: str | Path) -> dict[int, NodeCalibration]:
         Naming the file, when it is not valid JSON of this format.
     """
     name = str(path)
+    from loomcap.files import require_regular
+
+    require_regular(path, "calibration")
     try:
         with open(path, encoding="utf-8") as handle:
             data = json.load(handle)

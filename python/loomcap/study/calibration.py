@@ -778,6 +778,9 @@ class SegmentCalibration:
     @classmethod
     def load(cls, path: str | Path) -> SegmentCalibration:
         """Read a file written by :meth:`save`; InputError naming the file otherwise."""
+        from loomcap.files import require_regular
+
+        require_regular(path, "calibration")
         try:
             text = Path(path).read_text(encoding="utf-8")
         except OSError as error:
