@@ -582,11 +582,12 @@ FULLBODY_CASES = tuple((parts, garment, speed) for parts in ("thesis", "icm20948
 
 
 def simulate_take(bvh: Path, out: Path, *, parts: str, garment: str, speed: float, seed: int = 2011) -> Path:
-    """One take through ``loomcap simulate --bvh`` (full-body layout); returns the recording's path."""
+    """One take through ``loomcap simulate --bvh`` (full-body layout) with the nodes' calibration
+    (``nodes.imucal.json`` beside it); returns the recording's path."""
     from loomcap import cli
 
     argv = ["simulate", "--bvh", str(bvh), "--layout", "full_body", "--parts", parts, "--speed", f"{speed:g}",
-            "--seed", str(seed), "--no-optical", "--no-progress", "--out", str(out)]
+            "--seed", str(seed), "--no-optical", "--no-progress", "--node-calibration", "--out", str(out)]
     if parts == "thesis":
         argv += ["--packet-version", "3"]
     if garment == "ideal":
@@ -718,15 +719,21 @@ def fullbody_case(recording_path: Path, *, skip_s: float = 1.0) -> dict:
 
     Also ``fusion_exact_rate``: the filter fed the exact mean rate of each
     interval (from ``/truth/node_orientation``) instead of the gyroscope, the
-    rest as decoded: what the filter's corrections leave; and ``floor``: the
-    integration floor of each scheme on ``/truth/angular_rate``
-    (:func:`integration_floor_deg`)."""
+    rest as decoded: what the filter's corrections leave;
+    ``fusion_calibrated``: the filter on the nodes' samples corrected by the
+    calibration a lab measures before a session (``nodes.imucal.json``:
+    accelerometer offsets and gains, gyroscope zero rates, magnetometer
+    iron); and ``floor``: the integration floor of each scheme on
+    ``/truth/angular_rate`` (:func:`integration_floor_deg`)."""
     from loomcap.garment.layout import load_layout
     from loomcap.garment.recording import read_recording
     from loomcap.garment.virtual import GarmentParams
+    from loomcap.orientation.imucal import load_calibrations
     from loomcap.study import node_orientations as _nodes
 
     recording = read_recording(recording_path)
+    calibration_path = Path(recording_path).parent / "nodes.imucal.json"
+    calibrations = load_calibrations(calibration_path) if calibration_path.exists() else None
     rate = float(recording.attributes["sync_rate_hz"])
     ids = [int(i) for i in recording.attributes["node_ids"]]
     names = dict(zip(ids, json.loads(recording.attributes["node_names"])
@@ -736,7 +743,8 @@ def fullbody_case(recording_path: Path, *, skip_s: float = 1.0) -> dict:
     declination = _nodes.programmed_declination(params)
     layout = load_layout("full_body")  # the fusion filter's lever arms (simulate_take's layout)
     out: dict = {"duration_s": float(truth.time_s[-1]), "rate_hz": rate, "nodes": list(truth.names), "methods": {}}
-    for method in ("fusion", "thesis", "fusion_exact_rate"):
+    methods = ("fusion", "thesis", "fusion_exact_rate") + (("fusion_calibrated",) if calibrations else ())
+    for method in methods:
         v4 = int(recording.attributes.get("packet_version", 3)) == 4
         decode = "thesis" if method == "thesis" else "fusion"
         original = _nodes.fusion_method
@@ -746,7 +754,8 @@ def fullbody_case(recording_path: Path, *, skip_s: float = 1.0) -> dict:
             estimate = _nodes.node_orientations_from_bridge(
                 recording.bridge, sync_rate_hz=rate, names=names, method=decode,
                 declination_rad=declination if (decode == "fusion" or v4) else 0.0,
-                layout=layout, lever_arms=decode == "fusion")
+                layout=layout, lever_arms=decode == "fusion",
+                sensor_calibration=calibrations if method == "fusion_calibrated" else None)
         finally:
             _nodes.fusion_method = original
         if method == "fusion_exact_rate" and estimate.time_s.shape[0] != truth.time_s.shape[0]:
@@ -807,7 +816,7 @@ def run_fullbody(bvh: Path, cases=FULLBODY_CASES, *, seed: int = 2011, skip_s: f
     for label, case in results.items():
         for method, row in case["methods"].items():
             cells = " ".join(f"{row['nodes'][n]['rmse_deg']:8.1f}" for n in names)
-            short = {"fusion_exact_rate": "exact rate"}.get(method, method)
+            short = {"fusion_exact_rate": "exact rate", "fusion_calibrated": "calibrated"}.get(method, method)
             print(f"{label:24s} {short:10s} {cells} {row['mean_deg']:6.2f} {row['max_deg']:6.1f}", flush=True)
         for scheme in ("rectangular", "second_order"):
             cells = " ".join(f"{case['floor']['nodes'][n][scheme]:8.2f}" for n in names)

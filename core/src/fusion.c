@@ -148,6 +148,7 @@ lc_fusion_params lc_fusion_default_params(void)
     p.inclination_acceleration_m_s2 = 2.0;
     p.gyroscope_range_rad_s = 2000.0 * LC_FUSION_PI / 180.0;
     p.tau_accelerometer_fast_s = 1.0;
+    p.bias_uncertainty_start = 1.0;
     p.gyroscope_instantaneous = 0.0;
     p.lever_arm_m[0] = p.lever_arm_m[1] = p.lever_arm_m[2] = 0.0;
     return p;
@@ -163,9 +164,10 @@ lc_status lc_fusion_check_params(const lc_fusion_params *p)
                              p->tau_bias_motion_s,       p->heading_tolerance_rad,   p->heading_drift_rad_s,
                              p->heading_new_field_time_s, p->tau_bias_heading_s,
                              p->bias_motion_accelerometer_m_s2, p->inclination_acceleration_m_s2,
-                             p->gyroscope_range_rad_s, p->tau_accelerometer_fast_s};
+                             p->gyroscope_range_rad_s, p->tau_accelerometer_fast_s, p->bias_uncertainty_start};
     for (size_t i = 0; i < sizeof values / sizeof values[0]; i++)
         if (!isfinite(values[i]) || !(values[i] > 0.0)) return LC_ERR_CONFIG;
+    if (p->bias_uncertainty_start > 1.0) return LC_ERR_CONFIG;
     if (p->gyroscope_instantaneous != 0.0 && p->gyroscope_instantaneous != 1.0) return LC_ERR_CONFIG;
     if (!lc_fusion_finite3(p->lever_arm_m)) return LC_ERR_CONFIG;
     return LC_OK;
@@ -685,11 +687,23 @@ static lc_quat lc_fusion_increment(const lc_fusion_params *p, lc_fusion_state *s
     return lc_quat_from_rotation_vector(rate);
 }
 
+/* The bias's prior at the first sample: its uncertainty, and the bias
+ * estimators in motion as far settled as it is known (docs/fusion.md,
+ * "Calibrated nodes"). */
+static void lc_fusion_start_bias(const lc_fusion_params *p, lc_fusion_state *s)
+{
+    double u = p->bias_uncertainty_start;
+    for (int i = 0; i < 3; i++) s->bias_uncertainty[i] = u;
+    s->bias_motion_time_s = 2.0 * p->tau_bias_motion_s * (1.0 - u);
+    s->bias_heading_time_s = 2.0 * p->tau_bias_heading_s * (1.0 - u);
+}
+
 /* One sample with validated inputs and precomputed gains. */
 static uint8_t lc_fusion_step(const lc_fusion_params *p, const lc_fusion_gains *g, lc_fusion_state *s,
                               const double w[3], const double f[3], const double *m, double dt_s)
 {
     uint8_t flags = 0;
+    if (s->samples == 0 && p->bias_uncertainty_start < 1.0) lc_fusion_start_bias(p, s);
     const double bias_before[3] = {s->bias_rad_s[0], s->bias_rad_s[1], s->bias_rad_s[2]};
     /* Saturation: an axis at the part's range, or at its rail (the largest
      * or smallest rate it has shown, held exactly for the RAIL_COUNT-th

@@ -676,6 +676,29 @@ static void test_batch_equals_streaming_and_restore(void)
     }
 }
 
+/* A calibrated node (bias_uncertainty_start < 1): the first sample sets the
+ * bias uncertainty and starts the motion estimators settled by 1 - u; the
+ * default 1 leaves the state of lc_fusion_init. */
+static void test_a_known_bias_starts_settled(void)
+{
+    lc_fusion_params p = lc_fusion_default_params();
+    CHECK(p.bias_uncertainty_start == 1.0);
+    double w[3] = {0.3, -0.2, 0.1}, f[3] = {1.0, 0.0, -GRAVITY}, m[3] = {20.0, 0.0, 40.0};
+    lc_quat q;
+    lc_fusion_state unknown, known;
+    CHECK_EQ_INT(lc_fusion_init(&unknown), LC_OK);
+    CHECK_EQ_INT(lc_fusion_update(&p, &unknown, w, f, m, 0.01, &q), LC_OK);
+    CHECK(unknown.bias_uncertainty[0] <= 1.0 && unknown.bias_uncertainty[0] > 0.9);
+    CHECK(unknown.bias_motion_time_s < 0.02);
+    p.bias_uncertainty_start = LC_FUSION_CALIBRATED_BIAS_UNCERTAINTY;
+    CHECK_EQ_INT(lc_fusion_check_params(&p), LC_OK);
+    CHECK_EQ_INT(lc_fusion_init(&known), LC_OK);
+    CHECK_EQ_INT(lc_fusion_update(&p, &known, w, f, m, 0.01, &q), LC_OK);
+    for (int i = 0; i < 3; i++) CHECK(known.bias_uncertainty[i] <= LC_FUSION_CALIBRATED_BIAS_UNCERTAINTY);
+    CHECK(known.bias_motion_time_s >= 2.0 * p.tau_bias_motion_s * (1.0 - LC_FUSION_CALIBRATED_BIAS_UNCERTAINTY));
+    CHECK(known.bias_heading_time_s >= 2.0 * p.tau_bias_heading_s * (1.0 - LC_FUSION_CALIBRATED_BIAS_UNCERTAINTY));
+}
+
 static void test_errors(void)
 {
     lc_fusion_params p = lc_fusion_default_params();
@@ -701,6 +724,11 @@ static void test_errors(void)
     CHECK_EQ_INT(lc_fusion_update(&broken, &s, w, f, m, 0.01, &q), LC_ERR_CONFIG);
     broken = p;
     broken.rest_time_s = NAN;
+    CHECK_EQ_INT(lc_fusion_check_params(&broken), LC_ERR_CONFIG);
+    broken = p;
+    broken.bias_uncertainty_start = 1.5; /* a fraction of bias_max_rad_s: at most 1 */
+    CHECK_EQ_INT(lc_fusion_check_params(&broken), LC_ERR_CONFIG);
+    broken.bias_uncertainty_start = 0.0;
     CHECK_EQ_INT(lc_fusion_check_params(&broken), LC_ERR_CONFIG);
     CHECK(memcmp(&s, &before, sizeof s) == 0);
 
@@ -862,6 +890,7 @@ int main(int argc, char **argv)
     test_offline_beats_causal();
     test_batch_equals_streaming_and_restore();
     test_errors();
+    test_a_known_bias_starts_settled();
     test_instantaneous_rates_use_the_second_order_update();
     test_lever_arm_takes_the_swing_out_of_the_inclination();
     return lc_test_finish("test_fusion");

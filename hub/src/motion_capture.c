@@ -79,6 +79,7 @@ typedef struct node_state {
     bool sends_v1;              /* fusion: the node sent a v1 full packet (reported, ignored) */
     lc_node_scales scales;
     lc_node_calibration calibration; /* applied to the SI samples (--calibration) */
+    bool calibrated;                 /* a --calibration line (its own or the default) applies */
     int16_t q14[4];        /* last orientation sent, Q14 */
     bool has_orientation;  /* q14 is valid */
     bool has_sample;       /* last_sample is valid */
@@ -93,6 +94,7 @@ typedef struct capture {
     lc_thesis_settings settings;
     capture_filter filter;
     lc_fusion_params fusion_params;
+    lc_fusion_params calibrated_fusion_params; /* for calibrated nodes: their gyroscope bias known */
     lc_quat declination_turn; /* rotation about NED down by the declination */
     node_state nodes[NODE_SLOTS];
     double rate_hz;
@@ -230,7 +232,8 @@ static int fusion_step(capture *c, node_state *node, const lc_onbody_packet *pac
         return 1;
     }
     lc_quat q;
-    if (lc_fusion_update(&c->fusion_params, &node->fusion, si.gyroscope, si.accelerometer, node->magnetometer,
+    const lc_fusion_params *params = node->calibrated ? &c->calibrated_fusion_params : &c->fusion_params;
+    if (lc_fusion_update(params, &node->fusion, si.gyroscope, si.accelerometer, node->magnetometer,
                          (double)advance / c->rate_hz, &q) != LC_OK ||
         lc_q14_from_quat(lc_quat_multiply(c->declination_turn, q), q14) != LC_OK) {
         c->filter_errors++;
@@ -504,8 +507,12 @@ LC_WARN_UNUSED static int load_node_file(capture *c, const char *path, bool cali
             break;
         }
         named[id] = true;
-        if (calibration) c->nodes[id].calibration = calibration_entry.calibration;
-        else c->nodes[id].scales = scales_entry.scales;
+        if (calibration) {
+            c->nodes[id].calibration = calibration_entry.calibration;
+            c->nodes[id].calibrated = true;
+        } else {
+            c->nodes[id].scales = scales_entry.scales;
+        }
     }
     if (result == 0 && ferror(file)) {
         fprintf(stderr, "%s: reading %s: %s\n", PROGRAM, path, strerror(errno));
@@ -514,8 +521,12 @@ LC_WARN_UNUSED static int load_node_file(capture *c, const char *path, bool cali
     fclose(file);
     for (unsigned id = 0; id < NODE_SLOTS; id++) {
         if (named[id]) continue;
-        if (calibration) c->nodes[id].calibration = fallback_calibration;
-        else c->nodes[id].scales = fallback_scales;
+        if (calibration) {
+            c->nodes[id].calibration = fallback_calibration;
+            c->nodes[id].calibrated = have_default;
+        } else {
+            c->nodes[id].scales = fallback_scales;
+        }
     }
     return result;
 }
@@ -623,6 +634,8 @@ int main(int argc, char **argv)
     c->fusion_params = lc_fusion_default_params();
     /* a node's gyroscope sample is its chip's latest output, the rate at the sync pulse (docs/fusion.md, "The gyroscope update") */
     c->fusion_params.gyroscope_instantaneous = 1.0;
+    c->calibrated_fusion_params = c->fusion_params;
+    c->calibrated_fusion_params.bias_uncertainty_start = LC_FUSION_CALIBRATED_BIAS_UNCERTAINTY;
     c->declination_turn = lc_quat_identity();
 
     lc_hub_link_options links;
@@ -655,6 +668,7 @@ int main(int argc, char **argv)
     for (unsigned id = 0; id < NODE_SLOTS; id++) {
         c->nodes[id].scales = lc_node_scales_default();
         c->nodes[id].calibration = lc_node_calibration_identity();
+        c->nodes[id].calibrated = false;
         if (lc_thesis_init(&c->nodes[id].thesis) != LC_OK) return LC_HUB_EXIT_RUNTIME;
         if (lc_fusion_init(&c->nodes[id].fusion) != LC_OK) return LC_HUB_EXIT_RUNTIME;
         lc_hub_sensor_watch_init(&c->nodes[id].watch, (uint32_t)learn_samples); /* one second of readings */

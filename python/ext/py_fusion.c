@@ -221,6 +221,7 @@ static PyObject *lc_py_fusion_params_layout(PyObject *self, PyObject *args)
         {"inclination_acceleration_m_s2", "f8", offsetof(lc_fusion_params, inclination_acceleration_m_s2)},
         {"gyroscope_range_rad_s", "f8", offsetof(lc_fusion_params, gyroscope_range_rad_s)},
         {"tau_accelerometer_fast_s", "f8", offsetof(lc_fusion_params, tau_accelerometer_fast_s)},
+        {"bias_uncertainty_start", "f8", offsetof(lc_fusion_params, bias_uncertainty_start)},
         {"gyroscope_instantaneous", "f8", offsetof(lc_fusion_params, gyroscope_instantaneous)},
         {"lever_arm_m", "(3,)f8", offsetof(lc_fusion_params, lever_arm_m)},
     };
@@ -301,5 +302,10 @@ static PyMethodDef lc_fusion_methods[] = {
 
 int lc_py_add_fusion(PyObject *module)
 {
+    PyObject *calibrated = PyFloat_FromDouble(LC_FUSION_CALIBRATED_BIAS_UNCERTAINTY);
+    if (!calibrated || PyModule_AddObject(module, "FUSION_CALIBRATED_BIAS_UNCERTAINTY", calibrated) < 0) {
+        Py_XDECREF(calibrated);
+        return -1;
+    }
     return PyModule_AddFunctions(module, lc_fusion_methods);
 }

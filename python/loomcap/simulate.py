@@ -253,6 +253,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --bvh: a joint mapping TOML file, the body's segments onto the take's joints "
                              "(default: the built-in mapping that fits the take's joint names; format in "
                              "docs/simulator.md, \"BVH import\")")
+    parser.add_argument("--node-calibration", action="store_true",
+                        help="with --bvh: also write OUT/nodes.imucal.json, the nodes' calibration a lab measures "
+                             "before a session (six-position and magnetometer takes through each node's own "
+                             "parts), as the protocol writes for every subject")
     parser.add_argument("--no-fit", action="store_true",
                         help="with --bvh: use the take's frames as exact poses (default: fit them as samples of a "
                              "noisy trajectory, spikes repaired; docs/simulator.md, \"BVH import\")")
@@ -473,6 +477,8 @@ def _run_bvh(args: argparse.Namespace, params, out: Path) -> list[dict[str, Any]
                 "layout": layout.name, "frames": take.n_frames, "frame_rate_hz": take.rate,
                 "speed": factor, "mapping": mapping_name, "motion_rate_hz": motion_rate, "fit": fit}
     files = _write_outputs(result, out, out, stem, metadata)
+    if getattr(args, "node_calibration", False):
+        files["node_calibration"] = _write_node_calibration(garment, out, out, args.seed)
     hub = _through_hub(args, result, out, out, stem)
     fit_line = {key: fit[key] for key in ("position_cutoff_hz", "position_residual_mm", "spike_frames", "fast_kept")
                 if key in fit}
@@ -582,6 +588,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--realtime: only with --through-hub")
     if getattr(args, "no_fit", False) and args.bvh is None:
         raise ConfigError("--no-fit: only with --bvh")
+    if getattr(args, "node_calibration", False) and args.bvh is None:
+        raise ConfigError("--node-calibration: only with --bvh (the protocol writes each subject's calibration "
+                          "anyway)")
     if getattr(args, "mapping", None) is not None and args.bvh is None:
         raise ConfigError("--mapping: only with --bvh (a joint mapping of a BVH take)")
     for option, value in (("--body", getattr(args, "body", None)), ("--frame", getattr(args, "frame", None))):

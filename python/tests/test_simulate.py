@@ -315,3 +315,39 @@ def test_a_v3_recording_carries_the_raw_magnetometer(tmp_path, capsys):
     # the sensed field in the node frame less the stored hard-iron offset: within a few µT of the truth
     assert np.abs(field[new] - rec.truth["magnetic_field"][new]).max() < 40.0
     assert "magnetometer" not in read_recording(tmp_path / "v1" / "SubjectA" / "test1.h5").si
+
+
+@needs_bvh
+def test_node_calibration_is_written_beside_a_bvh_take(tmp_path, capsys):
+    # Oracle: the garment's own drawn parts. simulate builds its garment from --seed; the same
+    # garment rebuilt here holds each node's ICM-20948 zero-rate offsets, which the written
+    # calibration's gyroscope zeros must find (the six-position take's still poses).
+    from loomcap.garment.body import Skeleton
+    from loomcap.garment.layout import load_layout
+    from loomcap.garment.virtual import GarmentParams, VirtualGarment
+    from loomcap.orientation.imucal import load_calibrations
+
+    summary = simulate("--bvh", str(SHARED_BVH), "--duration", "1.0", "--layout", "full_body", "--parts",
+                       "icm20948", "--seed", "5", "--no-optical", "--node-calibration", "--out", str(tmp_path),
+                       capsys=capsys)
+    [entry] = summary["entries"]
+    assert entry["files"]["node_calibration"] == "nodes.imucal.json"
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["runs"][0]["files"]["node_calibration"] == "nodes.imucal.json"
+    calibrations = load_calibrations(tmp_path / "nodes.imucal.json")
+    skeleton = Skeleton.from_height(1.78)
+    layout = load_layout("full_body", skeleton=skeleton)
+    garment = VirtualGarment(skeleton, layout, GarmentParams(parts="icm20948", packet_version=4), seed=5)
+    gyroscopes = garment.icm20948_nodes().gyroscopes
+    assert sorted(calibrations) == sorted(int(i) for i in layout.ids)
+    for node_id, gyroscope in zip(layout.ids, gyroscopes):
+        calibration = calibrations[int(node_id)]
+        assert calibration.parts == "icm20948"
+        np.testing.assert_allclose(calibration.gyroscope_zero_rad_s, gyroscope.zero_rate_offset_rad_s,
+                                   atol=np.radians(0.05))
+    assert np.abs(np.degrees(gyroscopes[0].zero_rate_offset_rad_s)).max() > 0.5  # offsets there to find
+
+
+def test_node_calibration_needs_a_bvh_take(tmp_path, capsys):
+    assert cli.main(["simulate", "--no-progress", "--node-calibration", "--tests", "1", "--out", str(tmp_path)]) == 2
+    assert "--node-calibration: only with --bvh" in capsys.readouterr().err

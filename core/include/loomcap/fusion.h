@@ -54,9 +54,15 @@ typedef struct lc_fusion_params {
     double inclination_acceleration_m_s2; /**< A specific force this far from standard gravity in norm enters the inclination low-pass at half weight, weight 1 / (1 + (||f| - g| / this)^2), m/s^2 (2.0). */
     double gyroscope_range_rad_s;   /**< The gyroscope's measurement range: an axis at 99 % of it (or held at its largest value, the rail) is clipped, rad/s (34.9, 2000 deg/s). */
     double tau_accelerometer_fast_s; /**< Delay of the inclination low-pass while the bias is unknown: the delay moves from this to tau_accelerometer_s as the bias uncertainty falls from 1 to 0, s (1.0). */
+    double bias_uncertainty_start;   /**< The bias's uncertainty at the first sample as a fraction of bias_max_rad_s, in (0, 1]: 1 for an unknown bias; a calibrated node's zero-rate drift since its calibration over bias_max_rad_s. Below 1 the inclination's delay starts nearer tau_accelerometer_s and the bias estimators in motion start settled by 1 - this (docs/fusion.md "Calibrated nodes"), 1 (1.0). */
     double gyroscope_instantaneous;  /**< What a gyroscope sample is: 0, the mean rate over the interval before it (rectangular update); 1, the rate at the sample's instant (second-order update from consecutive samples with the coning term, docs/fusion.md "The gyroscope update"). Only 0 or 1 (0). */
     double lever_arm_m[3];           /**< The sensor's position from a point of its rigid segment (the parent joint centre), sensor frame, m: the lever-arm acceleration about that point is taken out of the specific force before the inclination low-pass (docs/fusion.md "The lever arm"). Any finite value; (0, 0, 0), the default, is none. */
 } lc_fusion_params;
+
+/** bias_uncertainty_start for a node whose gyroscope zero rates were calibrated before the session:
+ *  0.5 deg/s of zero-rate drift since (assumed: a 10 degC change at 0.05 deg/s/degC) over the default
+ *  bias_max_rad_s, 10 deg/s (docs/fusion.md "Calibrated nodes"). */
+#define LC_FUSION_CALIBRATED_BIAS_UNCERTAINTY 0.05
 
 /** Bits of the per-sample flags written by lc_fusion_batch. */
 #define LC_FUSION_FLAG_AT_REST 0x01u              /**< The sensor was detected at rest. */
@@ -136,7 +142,8 @@ typedef struct lc_fusion_diagnostics {
 /** The default settings (values in lc_fusion_params's comments). */
 lc_fusion_params lc_fusion_default_params(void);
 
-/** Checks the settings: every value must be finite and > 0 (lever_arm_m finite), gyroscope_instantaneous 0 or 1.
+/** Checks the settings: every value must be finite and > 0 (lever_arm_m finite), gyroscope_instantaneous 0 or 1,
+ *  bias_uncertainty_start at most 1.
  *  @return LC_OK, LC_ERR_ARGUMENT for NULL, LC_ERR_CONFIG when a value is not. */
 LC_WARN_UNUSED lc_status lc_fusion_check_params(const lc_fusion_params *params);
 

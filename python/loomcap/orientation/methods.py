@@ -25,7 +25,8 @@ from loomcap import quaternion as _quaternion
 from loomcap.errors import ConfigError
 from loomcap.errors import InputError
 
-__all__ = ["estimate", "thesis", "ThesisTracker", "fusion", "FusionTracker", "FUSION_DEFAULTS", "METHODS",
+__all__ = ["estimate", "thesis", "ThesisTracker", "fusion", "FusionTracker", "FUSION_DEFAULTS",
+           "CALIBRATED_BIAS_UNCERTAINTY", "METHODS",
            "INTEGRATIONS", "disturbance_scenario", "DisturbanceScenario"]
 
 #: Methods :func:`estimate` accepts.
@@ -275,11 +276,18 @@ FUSION_DEFAULTS: dict[str, float | tuple[float, float, float]] = {
     )
 }
 
+#: ``bias_uncertainty_start`` for a node whose gyroscope zero rates were calibrated before the session: 0.5 °/s
+#: of drift since then (assumed) over the default ``bias_max_rad_s`` (docs/fusion.md, "Calibrated nodes").
+CALIBRATED_BIAS_UNCERTAINTY = float(_core.FUSION_CALIBRATED_BIAS_UNCERTAINTY)
+
 #: Settings that are switches, 0 or 1: ``gyroscope_instantaneous`` (1: each gyroscope sample is the rate at
 #: its instant, integrated with the second-order update; 0: the mean rate over the interval before it).
 _FUSION_SWITCHES = frozenset({"gyroscope_instantaneous"})
 #: Settings that are vectors, shape (3,), any finite value.
 _FUSION_VECTORS = frozenset({"lever_arm_m"})
+#: Settings that are fractions in (0, 1]: ``bias_uncertainty_start`` (the bias's uncertainty at the first sample
+#: over ``bias_max_rad_s``; 1, the default, for an unknown bias; a calibrated node's drift since calibration).
+_FUSION_FRACTIONS = frozenset({"bias_uncertainty_start"})
 
 _FLAG_AT_REST = 0x01
 _FLAG_DISTURBANCE = 0x02
@@ -317,6 +325,8 @@ def _fusion_params(params) -> bytes:
                 raise ConfigError(f"params: {name} must be 0 or 1, got {number!r}")
         elif not np.isfinite(number) or number <= 0.0:
             raise ConfigError(f"params: {name} must be finite and above zero, got {number!r}")
+        elif name in _FUSION_FRACTIONS and number > 1.0:
+            raise ConfigError(f"params: {name} is a fraction of bias_max_rad_s, at most 1, got {number!r}")
         record[0][name] = number
     return record.tobytes()
 

@@ -93,7 +93,7 @@ def lab_node_orientations(recording: Any, *, method: str = "fusion",
     DecodeError
         A sensor without the samples the method needs (named).
     """
-    from loomcap.orientation.methods import fusion, thesis
+    from loomcap.orientation.methods import CALIBRATED_BIAS_UNCERTAINTY, fusion, thesis
     from loomcap.study.node_orientations import NodeOrientations
 
     source = recording.path
@@ -143,8 +143,9 @@ def lab_node_orientations(recording: Any, *, method: str = "fusion",
             gyr = calibration.apply_gyroscope(gyr)
             if mag is not None:
                 mag = calibration.apply_magnetometer(mag)
-        if method == "fusion":
-            out[:, j] = fusion(gyr, acc, mag, rate=rate)
+        if method == "fusion":  # a calibrated node's gyroscope bias is known at the start
+            params = None if sensor_calibration is None else {"bias_uncertainty_start": CALIBRATED_BIAS_UNCERTAINTY}
+            out[:, j] = fusion(gyr, acc, mag, rate=rate, params=params)
         else:
             if mag is None:
                 raise DecodeError(f"{source}: sensor {name!r} has no magnetometer at every sample: method='thesis' "

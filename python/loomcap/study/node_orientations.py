@@ -28,6 +28,7 @@ import numpy as np
 
 from loomcap import quaternion as quat
 from loomcap.errors import ConfigError, InputError
+from loomcap.orientation.methods import CALIBRATED_BIAS_UNCERTAINTY
 from loomcap.orientation.methods import fusion as fusion_method
 from loomcap.orientation.methods import thesis as thesis_method
 from loomcap.study._geometry import _vectors
@@ -281,6 +282,8 @@ def node_orientations_from_bridge(
         mag[index[v3] - start] = raw_mag
         mag = _fill_rows(mag, index[v3] - start)
         params = _GARMENT_FUSION_PARAMS
+        if sensor_calibration is not None:  # its gyroscope zero rates measured: the bias known at the start
+            params = {**params, "bias_uncertainty_start": CALIBRATED_BIAS_UNCERTAINTY}
         if lever_arms:
             params = {**params, "lever_arm_m": lever_arm_m(layout, int(node))}
         q = fusion_method(gyro, accel, mag, rate=rate, params=params)

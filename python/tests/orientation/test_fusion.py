@@ -316,6 +316,23 @@ def test_disturbance_scenario_is_what_it_says():
         orientation.disturbance_scenario(10.0, 5.0, rate=RATE, start_s=6.0)
 
 
+def _butterworth_after_running_mean(lean: np.ndarray, tau: float, start_s: float, rate: float) -> np.ndarray:
+    """scipy's analog second-order Butterworth of corner sqrt(2)/tau (delay at DC tau), discretised
+    with a zero-order hold, started from rest at the running mean of the first ``start_s`` seconds
+    (the mean before)."""
+    from scipy import signal
+
+    b, a = signal.butter(2, np.sqrt(2.0) / tau, analog=True)
+    ad, bd, cd, dd, _ = signal.cont2discrete(signal.tf2ss(b, a), 1.0 / rate, method="zoh")
+    start = int(start_s * rate)
+    expected = np.empty(lean.shape[0])
+    expected[:start] = np.cumsum(lean[:start]) / np.arange(1, start + 1)
+    rest = np.linalg.solve(np.eye(2) - ad, bd[:, 0] * expected[start - 1])
+    _, y, _ = signal.dlsim((ad, bd, cd, dd, 1.0 / rate), np.append(lean[start:], 0.0), x0=rest)
+    expected[start:] = y[1:, 0]
+    return expected
+
+
 def test_inclination_lowpass_is_the_butterworth_of_tau_accelerometer():
     # A still sensor (gyroscope 0: the inertial frame is the sensor frame)
     # whose specific force leans along x by a(t): the estimate levels the
@@ -345,20 +362,53 @@ def test_inclination_lowpass_is_the_butterworth_of_tau_accelerometer():
     _, response = signal.freqs(b, a, worN=omega)
     delay = -np.diff(np.unwrap(np.angle(response)))[0] / np.diff(omega)[0]
     assert delay == pytest.approx(tau, rel=1e-3)
-    ad, bd, cd, dd, _ = signal.cont2discrete(signal.tf2ss(b, a), 1.0 / rate, method="zoh")
-    start = int(tau * rate)
-    expected = np.empty(n)
-    expected[:start] = np.cumsum(lean[:start]) / np.arange(1, start + 1)
-    rest = np.linalg.solve(np.eye(2) - ad, bd[:, 0] * expected[start - 1])
-    _, y, _ = signal.dlsim((ad, bd, cd, dd, 1.0 / rate), np.append(lean[start:], 0.0), x0=rest)
-    expected[start:] = y[1:, 0]
-    np.testing.assert_allclose(filtered, expected, atol=1e-9)
+    np.testing.assert_allclose(filtered, _butterworth_after_running_mean(lean, tau, tau, rate), atol=1e-9)
     # Two first-order stages of tau/2 (the same delay at DC; the filter this
     # one replaced) give an output 0.13 m/s² away after 10 s (of 0.20).
     num, den, _ = signal.cont2discrete(([1.0], np.polymul([tau / 2, 1.0], [tau / 2, 1.0])), 1.0 / rate,
                                        method="zoh")
     stages = signal.lfilter(np.ravel(num), den, lean)
     assert np.abs(filtered - stages)[int(10 * rate):].max() > 0.05
+
+
+def test_a_known_bias_keeps_the_inclination_delay_near_tau_accelerometer():
+    # bias_uncertainty_start u0 (a calibrated node): the bias uncertainty
+    # starts at u0, so the inclination's delay is tau_acc + u0 (tau_fast -
+    # tau_acc) (here held: the bias is not fed in motion), and the bias
+    # estimators in motion start settled by 1 - u0. Oracle: scipy's
+    # Butterworth of that delay, as in the test above.
+    pytest.importorskip("scipy.signal")
+    rate, u0 = 285.7, 0.05
+    tau_acc = orientation.FUSION_DEFAULTS["tau_accelerometer_s"]
+    tau = tau_acc + u0 * (orientation.FUSION_DEFAULTS["tau_accelerometer_fast_s"] - tau_acc)
+    n = int(20.0 * rate)
+    t = np.arange(n) / rate
+    lean = 0.8 * np.sin(2 * np.pi * 0.15 * t) + 0.5 * np.sin(2 * np.pi * 0.9 * t + 0.3)  # m/s²
+    acc = np.column_stack([lean, np.zeros(n), np.full(n, -G)])
+    settings = {"bias_motion_accelerometer_m_s2": 1e-12, "inclination_acceleration_m_s2": 1e6}
+    tracker = orientation.FusionTracker(rate=rate, params={**settings, "bias_uncertainty_start": u0})
+    q = tracker.update(np.zeros((n, 3)), acc)
+    state = np.frombuffer(tracker.state, dtype=orientation._FUSION_STATE_DTYPE)[0]
+    np.testing.assert_allclose(state["bias_uncertainty"], u0)
+    defaults = orientation.FUSION_DEFAULTS
+    assert state["bias_motion_time_s"] == pytest.approx(2 * defaults["tau_bias_motion_s"] * (1 - u0))
+    assert state["bias_heading_time_s"] == pytest.approx(2 * defaults["tau_bias_heading_s"] * (1 - u0))
+    vertical = rotation(q).inv().apply([0.0, 0.0, -1.0])
+    filtered = -G * vertical[:, 0] / vertical[:, 2]
+    # the running-mean start spans tau_accelerometer_s; the low-pass after it has the delay tau
+    np.testing.assert_allclose(filtered, _butterworth_after_running_mean(lean, tau, tau_acc, rate), atol=1e-9)
+    # an unknown bias (the default, 1) runs the shorter delay: another output
+    unknown = orientation.fusion(np.zeros((n, 3)), acc, rate=rate, params=settings)
+    assert np.abs(rotation(unknown).inv().apply([0.0, 0.0, -1.0])[:, 0] - vertical[:, 0]).max() > 1e-3
+
+
+def test_bias_uncertainty_start_is_a_fraction():
+    for bad in (0.0, -0.1, 1.5, float("nan")):
+        with pytest.raises(ConfigError, match="bias_uncertainty_start"):
+            orientation.fusion(np.zeros((3, 3)), np.tile([0.0, 0.0, -G], (3, 1)), rate=100.0,
+                               params={"bias_uncertainty_start": bad})
+    assert orientation.FUSION_DEFAULTS["bias_uncertainty_start"] == 1.0
+    assert 0.0 < orientation.CALIBRATED_BIAS_UNCERTAINTY < 1.0
 
 
 @pytest.mark.parametrize("seed", range(8))
