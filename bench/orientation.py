@@ -773,6 +773,18 @@ def fullbody_case(recording_path: Path, *, skip_s: float = 1.0) -> dict:
                                   "worst_node": max(per_node, key=lambda n: np.nan_to_num(per_node[n]["rmse_deg"]))}
     order = np.argsort(ids, kind="stable")
     rates = np.asarray(recording.truth["angular_rate"])[:, order]
+    # the nodes whose true rate stays within the gyroscope's range on every axis after skip_s
+    part = recording.params["icm20948"]["gyroscope"] if recording.params.get("parts") == "icm20948" \
+        else recording.params["gyroscope"]
+    full_scale = float(part["full_scale_rad_s"])
+    later = truth.time_s[:rates.shape[0]] >= skip_s
+    in_range = {name: bool(np.abs(rates[later, column]).max() < full_scale) for column, name in enumerate(truth.names)}
+    out["gyroscope_range_deg_s"] = math.degrees(full_scale)
+    out["in_range"] = in_range
+    for row in out["methods"].values():
+        kept = [row["nodes"][n]["rmse_deg"] for n in row["nodes"] if in_range.get(n)]
+        row["in_range_mean_deg"] = float(np.mean(kept)) if kept else float("nan")
+        row["in_range_max_deg"] = float(np.max(kept)) if kept else float("nan")
     floor = {name: integration_floor_deg(truth.quaternions[:, column], rates[:, column], rate, skip_s=skip_s)
              for column, name in enumerate(truth.names)}
     out["lean"] = specific_force_lean_deg(recording, layout)
@@ -822,6 +834,12 @@ def run_fullbody(bvh: Path, cases=FULLBODY_CASES, *, seed: int = 2011, skip_s: f
             cells = " ".join(f"{case['floor']['nodes'][n][scheme]:8.2f}" for n in names)
             mean = case["floor"][f"{scheme}_mean_deg"]
             print(f"{label:24s} {'floor ' + scheme[:4]:10s} {cells} {mean:6.2f}", flush=True)
+        kept = [n for n in names if case["in_range"][n]]
+        print(f"{label:24s} {len(kept)} of {len(names)} nodes' true rate within ±{case['gyroscope_range_deg_s']:.0f} "
+              "deg/s; over them (mean / max): " + ", ".join(
+                  f"{ {'fusion_exact_rate': 'exact rate', 'fusion_calibrated': 'calibrated'}.get(m, m)} "
+                  f"{row['in_range_mean_deg']:.2f} / {row['in_range_max_deg']:.1f}"
+                  for m, row in case["methods"].items()), flush=True)
         lean = case["lean"]
         print(f"{label:24s} lean of the mean specific force over {lean['window_s']:g} s (deg, mean over nodes): "
               + ", ".join(f"{k} {lean[k]:.2f}" for k in ("uniform", "weighted", "lever_arm", "own_joint", "root")),
