@@ -723,8 +723,11 @@ def fullbody_case(recording_path: Path, *, skip_s: float = 1.0) -> dict:
     ``fusion_calibrated``: the filter on the nodes' samples corrected by the
     calibration a lab measures before a session (``nodes.imucal.json``:
     accelerometer offsets and gains, gyroscope zero rates, magnetometer
-    iron); and ``floor``: the integration floor of each scheme on
-    ``/truth/angular_rate`` (:func:`integration_floor_deg`)."""
+    iron); ``floor``: the integration floor of each scheme on
+    ``/truth/angular_rate`` (:func:`integration_floor_deg`); ``in_range``:
+    per node, whether its true rate stayed within the gyroscope's range
+    after ``skip_s`` (each method's ``in_range_mean_deg`` / ``_max_deg``
+    over those nodes)."""
     from loomcap.garment.layout import load_layout
     from loomcap.garment.recording import read_recording
     from loomcap.garment.virtual import GarmentParams
