@@ -263,7 +263,8 @@ def _csv(value: float | None) -> str:
 
 
 def _check_baseline(baseline: Any, subjects: tuple[str, ...], tests: tuple[int, ...], seed: int,
-                    duration_s: float) -> accuracy.StudyResult:
+                    duration_s: float, method: str = "thesis",
+                    sensor_calibration: str | None = None) -> accuracy.StudyResult:
     if not isinstance(baseline, accuracy.StudyResult):
         raise ConfigError(f"baseline: expected an accuracy.StudyResult, got {type(baseline).__name__}")
     problems = []
@@ -276,6 +277,10 @@ def _check_baseline(baseline: Any, subjects: tuple[str, ...], tests: tuple[int, 
         problems.append(f"seed {settings['seed']} (wanted {seed})")
     if "duration_s" in settings and not math.isclose(float(settings["duration_s"]), float(duration_s)):
         problems.append(f"duration {settings['duration_s']} s (wanted {duration_s} s)")
+    if settings.get("method", "thesis") != method:
+        problems.append(f"method {settings.get('method')} (wanted {method})")
+    if settings.get("sensor_calibration") != sensor_calibration:
+        problems.append(f"sensor calibration {settings.get('sensor_calibration')} (wanted {sensor_calibration})")
     if problems:
         raise ConfigError("baseline: not the same study: " + "; ".join(problems))
     return baseline
@@ -285,7 +290,8 @@ def run_ablation(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range
                  progress: bool | Callable[[int, int, str], Any] | None = None,
                  baseline: accuracy.StudyResult | None = None, duration_s: float = 20.0,
                  params: Any = None, sources: Iterable[str] | None = None,
-                 byte_path: str = "firmware") -> AblationResult:
+                 byte_path: str = "firmware", method: str = "thesis", sensor_calibration: str | None = None,
+                 analysis: accuracy.AnalysisParams | None = None) -> AblationResult:
     """The study with every error source switched off in turn.
 
     Parameters
@@ -302,12 +308,15 @@ def run_ablation(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range
     duration_s : float
         Length of each test, s (20, the thesis's).
     params : loomcap.garment.virtual.GarmentParams, optional
-        The baseline garment (default ``GarmentParams()``); each variant
-        switches one source off in it (:func:`variant_params`).
+        The baseline garment (default ``GarmentParams()``; with a method
+        other than ``"thesis"``, v3 packets: the raw magnetometer); each
+        variant switches one source off in it (:func:`variant_params`).
     sources : iterable of str, optional
         The sources to switch off (default all of :data:`SOURCES`).
-    byte_path : str
-        As for :func:`loomcap.study.accuracy.run_study`.
+    byte_path, method, sensor_calibration, analysis
+        As for :func:`loomcap.study.accuracy.run_study` (every study of the
+        ablation alike): the orientation method (``"thesis"``, ``"fusion"``,
+        ``"body"``), the nodes' calibration, the analysis's choices.
 
     Returns
     -------
@@ -315,7 +324,8 @@ def run_ablation(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range
     """
     from loomcap.garment.virtual import GarmentParams
 
-    base_params = GarmentParams() if params is None else params
+    base_params = (GarmentParams() if method == "thesis" else GarmentParams(packet_version=3)) \
+        if params is None else params
     chosen = _NAMES if sources is None else tuple(sources)
     unknown = [name for name in chosen if name not in _NAMES]
     if unknown or not chosen:
@@ -324,7 +334,7 @@ def run_ablation(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range
     test_numbers = tuple(int(t) for t in tests)
     names = tuple(s.name for s in subject_list)
     if baseline is not None:
-        baseline = _check_baseline(baseline, names, test_numbers, seed, duration_s)
+        baseline = _check_baseline(baseline, names, test_numbers, seed, duration_s, method, sensor_calibration)
     studies = ([] if baseline is not None else ["baseline"]) + list(chosen)
     per_study = len(subject_list) * len(test_numbers)
     total = per_study * len(studies)
@@ -338,7 +348,8 @@ def run_ablation(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range
 
             variant = base_params if name == "baseline" else variant_params(name, base_params)
             study = accuracy.run_study(subject_list, test_numbers, seed=seed, params=variant,
-                                       duration_s=duration_s, progress=step, byte_path=byte_path)
+                                       duration_s=duration_s, progress=step, byte_path=byte_path, method=method,
+                                       sensor_calibration=sensor_calibration, analysis=analysis)
             if name == "baseline":
                 baseline = study
             else:
@@ -354,12 +365,16 @@ def run_ablation(subjects: int | Sequence[Any] = 5, tests: Iterable[int] = range
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the ablation command."""
     options.add_examples(parser, "loomcap ablation --subjects A --tests 1 --duration 5",
-                         "loomcap ablation --n-subjects 2 --output ablation.json --csv ablation.csv")
+                         "loomcap ablation --n-subjects 2 --output ablation.json --csv ablation.csv",
+                         "loomcap ablation --method body")
     options.add_subjects(parser)
     options.add_tests(parser)
     options.add_seed(parser)
     options.add_duration(parser)
     options.add_output_file(parser, "the full result as JSON", old="--out")
+    options.add_method(parser, accuracy.ORIENTATION_METHODS, "thesis",
+                       extra="; with fusion or body the garment sends v3 packets (the raw magnetometer) and the "
+                             "nodes get the lab's full calibration")
     parser.add_argument("--csv", metavar="FILE", help="write the table as CSV to FILE")
     parser.add_argument("--json", action="store_true", help="print the result as JSON instead of the table")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -369,8 +384,10 @@ def run(args: argparse.Namespace) -> int:
     """Run the ablation and print its table (Markdown) or JSON."""
     from loomcap.files import atomic_open
 
+    method = getattr(args, "method", "thesis")
     result = run_ablation(options.chosen_subjects(args), accuracy._parse_tests(args.tests), seed=args.seed,
-                          duration_s=args.duration, progress=not args.no_progress)
+                          duration_s=args.duration, progress=not args.no_progress, method=method,
+                          sensor_calibration=None if method == "thesis" else "full")
     if args.output:
         with atomic_open(args.output, "w") as handle:
             handle.write(result.to_json(indent=1))

@@ -457,6 +457,12 @@ def run_ablation(study: accuracy.StudyResult, *, progress: bool = True, workers:
                                "duration_s": 20.0 if duration is None else float(duration)}
     if study.settings.get("byte_path") is not None:
         options["byte_path"] = study.settings["byte_path"]  # the variants' bytes made as the baseline's were
+    # the variants' method, node calibration and analysis as the baseline's
+    options["method"] = study.settings.get("method", "thesis")
+    options["sensor_calibration"] = study.settings.get("sensor_calibration")
+    if study.settings.get("analysis") is not None:
+        options["analysis"] = accuracy.AnalysisParams(**{
+            k: (tuple(v) if isinstance(v, list) else v) for k, v in study.settings["analysis"].items()})
     subjects, tests = list(study.subjects), list(study.tests)
     names = [name for name, _ in ablation_module.SOURCES] if sources is None else [str(n) for n in sources]
     count = min(len(names), _workers() if workers is None else int(workers))
@@ -610,8 +616,6 @@ def run(args: argparse.Namespace) -> int:
     # the other method, then the floor of the simulator's true node orientations
     others = [m for m in accuracy.RUN_METHODS if m not in (method, "body")] if compare_methods else []
     methods: dict[str, accuracy.StudyResult] | None = None
-    if args.ablation and method != "thesis":
-        raise ConfigError(f"--ablation: the ablation runs the thesis method; not with --method {method}")
     if getattr(args, "compare_calibration", False) and method != "thesis":
         raise ConfigError(f"--compare-calibration: the calibrated study compares with the uncalibrated thesis "
                           f"method; not with --method {method}")

@@ -120,6 +120,19 @@ def test_an_existing_baseline_is_reused_not_rerun(tiny):
         ablation.run_ablation(**{**TINY, "seed": 8}, sources=("optical",), baseline=tiny.baseline)
     with pytest.raises(ConfigError, match="tests"):
         ablation.run_ablation(**{**TINY, "tests": (2,)}, sources=("optical",), baseline=tiny.baseline)
+    with pytest.raises(ConfigError, match="method"):  # a thesis-method baseline is not a body-method one
+        ablation.run_ablation(**TINY, sources=("optical",), baseline=tiny.baseline, method="body",
+                              sensor_calibration="full")
+
+
+def test_the_body_method_ablation_runs_every_study_with_that_method():
+    # Oracle: the physics of the loose fit again, now through the body-model estimator on
+    # calibrated nodes (v3 packets); every study of the ablation says what it ran.
+    result = ablation.run_ablation(**TINY, sources=("loose_fit",), method="body", sensor_calibration="full")
+    for study in (result.baseline, result.variants["loose_fit"]):
+        assert study.settings["method"] == "body" and study.settings["sensor_calibration"] == "full"
+        assert study.settings["garment"]["packet_version"] == 3
+    assert limb_segment_mean(result.baseline) - limb_segment_mean(result.variants["loose_fit"]) > 2.0
 
 
 def test_variant_params_switch_off_exactly_their_source():
@@ -175,3 +188,15 @@ def test_command_line_prints_json(capsys):
     assert [r["source"] for r in out["rows"]] == [name for name, _ in ablation.SOURCES]
     assert out["baseline"]["source"] == "baseline"
     assert all(math.isfinite(r["segment_deg"]["torso"]) for r in out["rows"])
+
+
+def test_the_report_ablation_runs_its_study_s_method_calibration_and_analysis():
+    from loomcap.study import report
+
+    analysis = accuracy.AnalysisParams(marker_model="measured")
+    study = accuracy.run_study(1, (1,), seed=2011, duration_s=2.0, method="fusion", sensor_calibration="full",
+                               params=GarmentParams(packet_version=3), analysis=analysis)
+    result = report.run_ablation(study, progress=False, workers=1, sources=["optical"])
+    variant = result.variants["optical"].settings
+    assert variant["method"] == "fusion" and variant["sensor_calibration"] == "full"
+    assert variant["analysis"]["marker_model"] == "measured"

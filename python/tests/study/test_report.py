@@ -725,8 +725,10 @@ def test_report_method_flags_reach_the_study(method_studies, calibrated, tmp_pat
     assert options["params"].packet_version == 1
     assert data["calibration"]["thesis"]["marker_mean_mm"] == calibrated[2011].summary()["thesis"]["marker_mean_mm"]
     assert (out / "methods.csv").is_file() and (out / "calibration.csv").is_file()
-    assert cli.main(common + ["--method", "fusion", "--ablation"]) == 2
-    assert "--ablation" in capsys.readouterr().err
+    given: list = []
+    monkeypatch.setattr(report, "run_ablation", lambda study, **kwargs: given.append(study))
+    assert cli.main(common + ["--method", "fusion", "--ablation"]) == 0  # the ablation runs the chosen method
+    assert [study.settings["method"] for study in given] == ["fusion"]
     with pytest.raises(SystemExit):
         cli.main(common + ["--method", "kalman"])
 
