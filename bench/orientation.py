@@ -797,6 +797,10 @@ def fullbody_case(recording_path: Path, *, skip_s: float = 1.0) -> dict:
     return out
 
 
+#: The full-body table's labels of fullbody_case's methods.
+_SHORT_METHOD = {"fusion_exact_rate": "exact rate", "fusion_calibrated": "calibrated"}
+
+
 def run_fullbody(bvh: Path, cases=FULLBODY_CASES, *, seed: int = 2011, skip_s: float = 1.0) -> dict:
     """The full-body garment on a real capture: fusion and the thesis method per node.
 
@@ -831,7 +835,7 @@ def run_fullbody(bvh: Path, cases=FULLBODY_CASES, *, seed: int = 2011, skip_s: f
     for label, case in results.items():
         for method, row in case["methods"].items():
             cells = " ".join(f"{row['nodes'][n]['rmse_deg']:8.1f}" for n in names)
-            short = {"fusion_exact_rate": "exact rate", "fusion_calibrated": "calibrated"}.get(method, method)
+            short = _SHORT_METHOD.get(method, method)
             print(f"{label:24s} {short:10s} {cells} {row['mean_deg']:6.2f} {row['max_deg']:6.1f}", flush=True)
         for scheme in ("rectangular", "second_order"):
             cells = " ".join(f"{case['floor']['nodes'][n][scheme]:8.2f}" for n in names)
@@ -840,7 +844,7 @@ def run_fullbody(bvh: Path, cases=FULLBODY_CASES, *, seed: int = 2011, skip_s: f
         kept = [n for n in names if case["in_range"][n]]
         print(f"{label:24s} {len(kept)} of {len(names)} nodes' true rate within ±{case['gyroscope_range_deg_s']:.0f} "
               "deg/s; over them (mean / max): " + ", ".join(
-                  f"{ {'fusion_exact_rate': 'exact rate', 'fusion_calibrated': 'calibrated'}.get(m, m)} "
+                  f"{_SHORT_METHOD.get(m, m)} "
                   f"{row['in_range_mean_deg']:.2f} / {row['in_range_max_deg']:.1f}"
                   for m, row in case["methods"].items()), flush=True)
         lean = case["lean"]

@@ -273,6 +273,14 @@ def _xsens_matrix_columns(columns: list[str]) -> list[int] | None:
     return out
 
 
+def _columns_and_table(path: Path, lines: list[str], k: int, sep: str) -> tuple[list[str], np.ndarray]:
+    """An Xsens export's column names (line ``k``, trailing empty names dropped) and the table below them."""
+    columns = [c.strip() for c in lines[k].split(sep)]
+    while columns and not columns[-1]:
+        columns.pop()
+    return columns, _table(path, lines[k + 1:], k + 2, columns, sep)
+
+
 def _read_xsens_file(path: Path, name: str, field_ut: float, rate_hz: float | None) -> ImuSensor:
     text = _read_text(path)
     lines = text.split("\n")
@@ -285,10 +293,7 @@ def _read_xsens_file(path: Path, name: str, field_ut: float, rate_hz: float | No
         k += 1
     if k >= len(lines) or "\t" not in lines[k]:
         raise _fail(path, "not an Xsens MT Manager export (after the '//' lines, no tab-separated column line)")
-    columns = [c.strip() for c in lines[k].split("\t")]
-    while columns and not columns[-1]:
-        columns.pop()
-    table = _table(path, lines[k + 1:], k + 2, columns, "\t")
+    columns, table = _columns_and_table(path, lines, k, "\t")
     n = table.shape[0]
     rate = rate_hz
     if rate is None and "Update Rate" in header:
@@ -411,10 +416,7 @@ def _read_dot(path: Path, field_ut: float) -> ImuSensor:
             break
     if k >= len(lines) or not lines[k].startswith("PacketCounter"):
         raise _fail(path, "not an Xsens DOT export (no 'PacketCounter,...' column line)")
-    columns = [c.strip() for c in lines[k].split(",")]
-    while columns and not columns[-1]:
-        columns.pop()
-    table = _table(path, lines[k + 1:], k + 2, columns, ",")
+    columns, table = _columns_and_table(path, lines, k, ",")
     n = table.shape[0]
     rate = None
     if "OutputRate" in header:

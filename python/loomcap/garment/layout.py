@@ -436,23 +436,29 @@ def load_layout(
         No such built-in layout or file, or an invalid layout.
     """
     if isinstance(layout, str) and layout in BUILTIN_LAYOUTS and not Path(layout).exists():
-        resource = resources.files("loomcap.garment") / "layouts" / f"{layout}.toml"
-        return parse_layout(
-            resource.read_text(encoding="utf-8"),
-            source=f"loomcap/garment/layouts/{layout}.toml",
-            skeleton=skeleton,
-        )
-    path = Path(layout)
-    require_regular(path, "layout", ConfigError)
+        text, source = _layout_text(layout, None)
+    else:
+        text, source = _layout_text(None, Path(layout))
+    return parse_layout(text, source=source, skeleton=skeleton)
+
+
+def _layout_text(builtin: str | None, path: Path | str | None) -> tuple[str, str]:
+    """The TOML text of a built-in layout (by name) or of a layout file, and
+    the source its messages name; a file that cannot be read is a ConfigError."""
+    if builtin is not None:
+        resource = resources.files("loomcap.garment") / "layouts" / f"{builtin}.toml"
+        return resource.read_text(encoding="utf-8"), f"loomcap/garment/layouts/{builtin}.toml"
+    source = str(path)
+    require_regular(source, "layout", ConfigError)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(
-            f"{path}: no such layout file (built-in layouts: {', '.join(BUILTIN_LAYOUTS)})"
+            f"{source}: no such layout file (built-in layouts: {', '.join(BUILTIN_LAYOUTS)})"
         ) from None
     except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError(f"{path}: cannot read layout: {error}") from None
-    return parse_layout(text, source=str(path), skeleton=skeleton)
+        raise ConfigError(f"{source}: cannot read layout: {error}") from None
+    return text, source
 
 
 def layout_parts(layout: str | Path = DEFAULT_LAYOUT) -> str:
@@ -465,19 +471,9 @@ def layout_parts(layout: str | Path = DEFAULT_LAYOUT) -> str:
         No such built-in layout or file, invalid TOML, or an unknown family.
     """
     if isinstance(layout, str) and layout in BUILTIN_LAYOUTS and not Path(layout).exists():
-        source = f"loomcap/garment/layouts/{layout}.toml"
-        text = (resources.files("loomcap.garment") / "layouts" / f"{layout}.toml").read_text(encoding="utf-8")
+        text, source = _layout_text(layout, None)
     else:
-        source = str(layout)
-        require_regular(source, "layout", ConfigError)
-        try:
-            text = Path(layout).read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ConfigError(
-                f"{source}: no such layout file (built-in layouts: {', '.join(BUILTIN_LAYOUTS)})"
-            ) from None
-        except (OSError, UnicodeDecodeError) as error:
-            raise ConfigError(f"{source}: cannot read layout: {error}") from None
+        text, source = _layout_text(None, layout)  # named as given
     try:
         parts = tomllib.loads(text).get("parts", "thesis")
     except tomllib.TOMLDecodeError as error:
