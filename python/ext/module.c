@@ -81,7 +81,8 @@ PyMODINIT_FUNC PyInit__core(void)
     if (lc_py_add_onbody(module) < 0 || lc_py_add_offbody(module) < 0 ||
         lc_py_add_rawlog(module) < 0 || lc_py_add_orientation(module) < 0 ||
         lc_py_add_bus(module) < 0 || lc_py_add_fusion(module) < 0 ||
-        lc_py_add_smoother(module) < 0 || lc_py_add_field(module) < 0) {
+        lc_py_add_smoother(module) < 0 || lc_py_add_field(module) < 0 ||
+        lc_py_add_body(module) < 0) {
         Py_DECREF(module);
         return NULL;
     }

@@ -43,6 +43,7 @@ int lc_py_add_bus(PyObject *module);
 int lc_py_add_fusion(PyObject *module);
 int lc_py_add_smoother(PyObject *module);
 int lc_py_add_field(PyObject *module);
+int lc_py_add_body(PyObject *module);
 
 /** Acquires obj as a C-contiguous buffer of native float64 holding exactly
  *  `expected` values (any count when expected < 0), read-only or writable.

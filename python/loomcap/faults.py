@@ -37,6 +37,7 @@ from numpy.lib import recfunctions
 from loomcap.wire import onbody
 from loomcap.wire import rawlog
 from loomcap.errors import ConfigError, InputError
+from loomcap.files import read_input
 from loomcap.network.hubrun import STARTUP_TIMEOUT_S, HubError, _Child, _counters, _wait_idle, _write_all, find_hub_bin, \
     split_sync_periods
 
@@ -324,11 +325,16 @@ def health_events(path: str | os.PathLike) -> np.ndarray:
     -------
     numpy.ndarray, shape (E,), fields ``time_s`` (s since the program
     started), ``event`` (str), ``sample``, ``node`` (-1 for a count line),
-    ``count``.
+    ``count``. Lines that are not health lines are skipped.
+
+    Raises
+    ------
+    InputError
+        A path that is not a regular file (``loomcap.files.read_input``).
     """
     dtype = np.dtype([("time_s", "f8"), ("event", "U32"), ("sample", "i8"), ("node", "i4"), ("count", "i8")])
     rows = []
-    for line in Path(path).read_text().splitlines():
+    for line in read_input(path, "health log").decode("utf-8", errors="replace").splitlines():
         match = _HEALTH.match(line)
         if not match:
             continue

@@ -93,17 +93,15 @@ def open_input(path: str | os.PathLike, what: str = "input"):
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
     except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, not a {what} file") from None
+        raise InputError(_not_regular(path, stat.S_IFDIR, what)) from None
     except OSError as error:
         raise InputError(f"{path}: cannot open ({error.strerror or error})") from None
     mode = os.fstat(fd).st_mode
-    if stat.S_ISREG(mode):
-        os.set_blocking(fd, True)
-    handle = os.fdopen(fd, "rb")
-    if not stat.S_ISREG(mode):
-        handle.close()
+    if not stat.S_ISREG(mode):  # a directory opens read-only on Linux; fdopen would then fail on it
+        os.close(fd)
         raise InputError(_not_regular(path, mode, what))
-    return handle
+    os.set_blocking(fd, True)
+    return os.fdopen(fd, "rb")
 
 
 def _not_regular(path: str, mode: int, what: str) -> str:

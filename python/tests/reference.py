@@ -74,3 +74,58 @@ def stub_viewer(tmp_path: Path) -> Path:
     (web / "index.html").write_text("<!doctype html><title>viewer</title>")
     (web / "app.js").write_text("console.log('viewer')")
     return web
+
+
+def bus_records_of(samples: int, nodes, packet):
+    """Bus records for the hub's tests: per sample a sync pulse (source 0x09,
+    sequence sample + 1), then ``packet(sample, node)`` for each node: a
+    one-record array of ``loomcap.wire.onbody.empty_records`` filled in, or
+    None where the node sends nothing."""
+    import numpy as np
+
+    from loomcap.wire import onbody
+
+    rows = []
+    for sample in range(samples):
+        sync = onbody.empty_records(1)
+        sync["kind"], sync["sync_source"], sync["sync_sequence"] = onbody.KIND_SYNC, 0x09, (sample + 1) % 256
+        rows.append(sync)
+        rows.extend(record for node in nodes if (record := packet(sample, node)) is not None)
+    return np.concatenate(rows)
+
+
+def bridge_stream(samples: int, nodes, packet) -> bytes:
+    """:func:`bus_records_of` as the bridge stream's bytes."""
+    from loomcap.wire import onbody
+
+    return onbody.encode_bridge(bus_records_of(samples, nodes, packet))
+
+
+def bus_records(samples: int, nodes=(0x10, 0x11, 0x12), *, stop: dict | None = None, seed: int = 7,
+                compass_every: int = 10):
+    """Nodes turning at up to ~60°/s about all axes (zero rate near 381.7
+    counts), one v1 packet per node per sample, full every
+    ``compass_every``th; ``stop`` maps a node to the first sample it no
+    longer sends."""
+    import numpy as np
+
+    from loomcap.wire import onbody
+
+    rng = np.random.default_rng(seed)
+    stop = stop or {}
+
+    def packet(sample: int, node: int):
+        if sample >= stop.get(node, samples + 1):
+            return None
+        full = sample % compass_every == 0
+        record = onbody.empty_records(1)
+        record["kind"] = onbody.KIND_V1_FULL if full else onbody.KIND_V1_HALF
+        record["id"] = node
+        record["gyroscope"] = np.clip(np.round(381.7 + 40 * np.sin(0.05 * sample + node + np.arange(3))
+                                               + rng.normal(0, 2, 3)), 0, 1023)
+        record["accelerometer"] = [3, -2, -256]
+        if full:
+            record["heading"] = (1200 + 7 * sample + 100 * node) % 3600
+            record["pitch"], record["roll"] = -56 + sample % 40, 789 - sample % 90
+        return record
+    return bus_records_of(samples, nodes, packet)

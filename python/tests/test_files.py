@@ -58,6 +58,7 @@ def _readers():
     import ezc3d  # noqa: F401  (imported here, not inside the alarm's few seconds)
     import h5py  # noqa: F401
 
+    from loomcap import faults
     from loomcap.errors import ConfigError, DecodeError, InputError
     from loomcap.formats import bvh, c3d, qtm, rigid
     from loomcap.garment import layout, recording
@@ -77,6 +78,7 @@ def _readers():
         "segment calibration": ("calibration", InputError, ".json", calibration.SegmentCalibration.load),
         "node calibration": ("calibration", InputError, ".json", imucal.load_calibrations),
         "recording": ("recording", DecodeError, ".h5", recording.read_recording),
+        "hub health log": ("health log", InputError, ".log", faults.health_events),
     }
 
 

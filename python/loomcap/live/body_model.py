@@ -15,7 +15,6 @@ from __future__ import annotations
 import numpy as np
 
 from loomcap import quaternion as quat
-from loomcap.live._quat import _qconj, _qmul
 
 __all__ = ["BodyModel"]
 
@@ -69,7 +68,7 @@ class BodyModel:
         for s, node in self.segment_node.items():  # one entry per instrumented segment
             q = node_q.get(node)
             if q is not None and np.all(np.isfinite(q)):
-                out[s] = _qmul(q, _qconj(self.mounting[node]))
+                out[s] = quat.multiply(q, quat.conjugate(self.mounting[node]))
                 have[s] = True
         for level in self._levels[1:]:
             inherit = level[~have[level]]

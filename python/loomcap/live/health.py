@@ -21,8 +21,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from loomcap import quaternion as quat
 from loomcap.wire import offbody
-from loomcap.live._quat import _qconj, _qmul
 from loomcap.live.hub_model import SENSORS
 
 __all__ = ["HEALTH_WINDOW_S", "BAD_AFTER_S", "STALL_AFTER_S", "LiveState"]
@@ -205,7 +205,7 @@ class LiveState:
         # the node's previous orientation and this one, q ⊗ q_prev*; the estimate of the heading disturbance
         previous_index = _previous_in_group(np.arange(len(frames)), slots, np.full(n, -1, dtype=np.int64))
         q_prev = np.where((previous_index >= 0)[:, None], q[np.maximum(previous_index, 0)], self._q[slots])
-        step_deg = _vertical_twist_deg(_qmul(q, _qconj(q_prev)))
+        step_deg = _vertical_twist_deg(quat.multiply(q, quat.conjugate(q_prev)))
         self._q[seen] = q[last[seen]]
         chosen = compass & np.isfinite(step_deg)
         if chosen.any():

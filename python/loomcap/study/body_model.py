@@ -21,7 +21,14 @@ a constant fixed by the layout. What it uses of the body
   split between the two segments' headings, so a node whose magnetometer is
   disturbed takes its heading from its neighbour through the chain;
 - a hinge does not extend beyond straight: a flexion below the range turns
-  both segments about their hinge axes, half each.
+  both segments about their hinge axes, half each.;
+- a hinge learns nothing (axis, heading, range) until its nodes'
+  filters have settled, :attr:`BodyModelParams.settle_time_s` after
+  their start and after a gyroscope last clipped; it holds what it
+  learned.
+
+The per-sample recursion runs in the compiled core (``core/src/body.c``);
+this module sets it up
 
 Frames: G NED, node frames x forward, y right, z down, segment frames those
 of :mod:`loomcap.garment.body` (x anterior, y right, z down along the limb);
@@ -37,21 +44,21 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import signal
-
+from loomcap import _core
 from loomcap import quaternion as quat
 from loomcap.errors import ConfigError, InputError
 
-__all__ = ["BodyModelParams", "BodyEstimate", "HINGES", "estimate_body"]
+__all__ = ["BodyModelParams", "BodyEstimate", "HINGES", "FLEXION_SIGN", "estimate_body"]
 
 #: Hinge joints of the chain: (parent segment, child segment).
 HINGES: tuple[tuple[str, str], ...] = (
     ("upper_arm_left", "forearm_left"), ("upper_arm_right", "forearm_right"),
     ("thigh_left", "shank_left"), ("thigh_right", "shank_right"),
 )
-_Y = np.array([0.0, 1.0, 0.0])  # a hinge's axis in its parent segment's frame
-_Z = np.array([0.0, 0.0, 1.0])  # a limb segment's long axis
-_DOWN = np.array([0.0, 0.0, 1.0])
+#: Per hinge's child segment, which way flexing turns its long axis z about the parent segment's y:
+#: +1 toward the parent's +x (anterior: the elbows), −1 toward −x (posterior: the knees); the flexion is
+#: this times ``atan2(x, z)`` of the child's z in the parent's frame.
+FLEXION_SIGN: dict[str, float] = {"forearm_left": 1.0, "forearm_right": 1.0, "shank_left": -1.0, "shank_right": -1.0}
 
 
 @dataclass(frozen=True)
@@ -104,6 +111,18 @@ class BodyModelParams:
     hyperextension_rad : float
         How far a hinge may extend beyond straight, rad. Default 0 (assumed:
         the virtual subjects' elbows and knees do not hyperextend).
+    settle_time_s : float
+        Time a hinge's two nodes must have been known and unclipped (see
+        :func:`estimate_body`'s ``saturated``) before it learns, s: nothing
+        of its axis, its heading agreement or its range is learned from a
+        filter's start or its recovery; what was learned is held. Default
+        1 s (the per-node filter's start-up and its recovery after clipping,
+        ``docs/fusion.md``, "Fast motion").
+    still_rate_rad_s : float
+        A start during which both nodes of a hinge have turned no faster
+        than this is settled at once (their filters level on gravity from
+        the first sample), rad/s. Default 0.1 (assumed: above the parts'
+        zero-rate offsets, far below a moving limb's rate).
     """
 
     axis_time_constant_s: float = 10.0
@@ -117,10 +136,13 @@ class BodyModelParams:
     heading: bool = True
     joint_range: bool = True
     hyperextension_rad: float = 0.0
+    settle_time_s: float = 1.0
+    still_rate_rad_s: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("axis_time_constant_s", "min_excursion_rad", "max_planarity", "max_correction_rad",
-                     "max_disturbance", "heading_time_constant_s"):
+                     "max_disturbance", "heading_time_constant_s", "settle_time_s",
+                     "still_rate_rad_s"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
                     or value <= 0.0:
@@ -162,17 +184,15 @@ class BodyEstimate:
         """(K, N, 4) ``q_segment→G ⊗ q_nominal``: the orientation a node
         mounted exactly as the layout says would report (the form the
         thesis analysis takes, whose starting vector is the node's x axis)."""
-        return _mul(self.segments, self.nominal[None])
+        a, b = np.broadcast_arrays(self.segments, self.nominal[None])
+        return quat.multiply(a.reshape(-1, 4), b.reshape(-1, 4)).reshape(a.shape)
 
 
-def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product over broadcast leading axes."""
-    a, b = np.broadcast_arrays(a, b)
-    return quat.multiply(a.reshape(-1, 4), b.reshape(-1, 4)).reshape(a.shape)
-
-
-def _conj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
+def _core_settings(p: BodyModelParams) -> tuple:
+    """The settings in the order of ``lc_body_params`` (``core/include/loomcap/body.h``)."""
+    return (p.axis_time_constant_s, p.min_excursion_rad, p.max_planarity, p.max_correction_rad,
+            p.carrying_angle_rad, p.max_disturbance, p.heading_time_constant_s, p.hyperextension_rad,
+            p.settle_time_s, p.still_rate_rad_s, int(p.parent_axis), int(p.heading), int(p.joint_range))
 
 
 def _rot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -183,36 +203,9 @@ def _rot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return quat.rotate(qb, vb).reshape(shape + (3,))
 
 
-def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(…, 4) the smallest rotation taking unit vectors a onto b (…, 3)."""
-    w = 1.0 + np.sum(a * b, axis=-1, keepdims=True)
-    q = np.concatenate([w, np.cross(a, b)], axis=-1)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    half = 0.5 * np.asarray(angle)[..., None]
-    return np.concatenate([np.cos(half), np.sin(half) * axis], axis=-1)
-
-
-def _forgetting_moment(w: np.ndarray, step: float, tau: float) -> np.ndarray:
-    """(K, 3, 3) ``M_k = Σ_i λ^(k−i) w_i w_iᵀ Δt``, λ = exp(−Δt/τ), causal."""
-    lam = math.exp(-step / tau)
-    outer = (w[:, :, None] * w[:, None, :]).reshape(-1, 9) * step
-    return signal.lfilter([1.0], [1.0, -lam], outer, axis=0).reshape(-1, 3, 3)
-
-
-def _principal(m: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per sample the principal axis (sign toward ``reference``), λ1 and √(λ2/λ1)."""
-    values, vectors = np.linalg.eigh(m)
-    axis = vectors[..., 2]
-    axis = np.where((np.sum(axis * reference, axis=-1) < 0.0)[:, None], -axis, axis)
-    top = np.maximum(values[:, 2], 1e-300)
-    return axis, values[:, 2], np.sqrt(np.clip(values[:, 1], 0.0, None) / top)
-
-
 def estimate_body(time_s: Any, segments: Sequence[str], orientations: Any, gyroscope: Any, nominal: Any, *,
-                  magnetometer: Any = None, params: BodyModelParams | None = None) -> BodyEstimate:
+                  magnetometer: Any = None, saturated: Any = None,
+                  params: BodyModelParams | None = None) -> BodyEstimate:
     """Segment orientations of a garment from its nodes' orientations and gyroscopes.
 
     Parameters
@@ -233,6 +226,10 @@ def estimate_body(time_s: Any, segments: Sequence[str], orientations: Any, gyros
         the recording; across a hinge the heading disagreement goes to
         the two segments in proportion to their disturbances (plus 0.02
         each). None: halved between them.
+    saturated : array_like of bool, shape (K, N), optional
+        Where a node's gyroscope clipped (the per-node filter's ``saturated``
+        flag): its orientation there is not trusted
+        (:attr:`BodyModelParams.settle_time_s`). None: nowhere.
     params : BodyModelParams, optional
 
     Returns
@@ -259,8 +256,10 @@ def estimate_body(time_s: Any, segments: Sequence[str], orientations: Any, gyros
         raise InputError(f"orientations: expected shape ({k}, {n}, 4), got {q.shape}")
     if gyro.shape != (k, n, 3):
         raise InputError(f"gyroscope: expected shape ({k}, {n}, 3), got {gyro.shape}")
-    if mount.shape != (n, 4) or not np.isfinite(mount).all():
-        raise InputError(f"nominal: expected finite shape ({n}, 4), got {mount.shape}")
+    if mount.shape != (n, 4) or not np.isfinite(mount).all() or not (np.linalg.norm(mount, axis=-1) > 0.0).all():
+        raise InputError(f"nominal: expected finite shape ({n}, 4) of nonzero rows, got {mount.shape}")
+    if not 1 <= n <= _core.BODY_MAX_NODES:
+        raise InputError(f"segments: expected 1 to {_core.BODY_MAX_NODES} nodes, got {n}")
     steps = np.diff(time)
     step = float(np.median(steps))
     if not np.isfinite(time).all() or step <= 0.0 or np.abs(steps - step).max() > 1e-6 * max(1.0, step) + 0.01 * step:
@@ -268,7 +267,6 @@ def estimate_body(time_s: Any, segments: Sequence[str], orientations: Any, gyros
     mount = mount / np.linalg.norm(mount, axis=-1, keepdims=True)
     known = np.isfinite(q).all(axis=-1) & np.isfinite(gyro).all(axis=-1)
     q_filled = np.where(known[..., None], q, np.array([1.0, 0.0, 0.0, 0.0]))
-    w_filled = np.where(known[..., None], gyro, 0.0)
 
     disturbance = np.zeros((k, n))
     if magnetometer is not None:
@@ -284,120 +282,20 @@ def estimate_body(time_s: Any, segments: Sequence[str], orientations: Any, gyros
                 m_norm, m_dip = np.median(norm[ok[:, j], j]), np.median(dip[ok[:, j], j])
                 disturbance[:, j] = np.where(ok[:, j], np.abs(norm[:, j] / m_norm - 1.0)
                                              + np.abs(dip[:, j] - m_dip), 0.0)
-    correction = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), (k, n, 4)).copy()  # node frame, q_nom ⊗ c*
-    confidence = np.zeros((k, n))
-    heading = np.zeros((k, n))
+    clipped = None
+    if saturated is not None:
+        clipped = np.asarray(saturated)
+        if clipped.shape != (k, n):
+            raise InputError(f"saturated: expected shape ({k}, {n}), got {clipped.shape}")
+        clipped = np.ascontiguousarray(clipped.astype(bool), dtype=np.uint8)
     pairs = [(names.index(a), names.index(b)) for a, b in HINGES if a in names and b in names]
-    for parent, child in pairs:
-        both = known[:, parent] & known[:, child]
-        qp, qc = q_filled[:, parent], q_filled[:, child]
-        r_cp = _mul(_conj(qc), qp)  # parent node frame → child node frame
-        rel_c = np.where(both[:, None], w_filled[:, child] - _rot(r_cp, w_filled[:, parent]), 0.0)
-        rel_p = _rot(_conj(r_cp), rel_c)
-        # the hinge axis as each node should see it from the layout
-        nominal_p = _rot(_conj(mount[parent]), _Y)
-        nominal_c_long = _rot(_conj(mount[child]), _Z)
-        # samples with both fields undisturbed for one forgetting time constant behind them
-        calm = np.maximum(disturbance[:, parent], disturbance[:, child]) < p.max_disturbance
-        last_bad = np.maximum.accumulate(np.where(calm, -1, np.arange(k)))
-        clean = np.where((last_bad < 0) | ((np.arange(k) - last_bad) * step >= p.axis_time_constant_s), 1.0, 0.0)
-        axes = {}
-        for side, rel, reference in (("p", rel_p, nominal_p), ("c", rel_c, None)):
-            moment = _forgetting_moment(rel, step, p.axis_time_constant_s)
-            if reference is None:  # the child's axis: the parent's, carried across by the nodes' rotation
-                reference = _rot(r_cp, axes["p"][0])
-            axis, energy, planarity = _principal(moment, reference)
-            excursion = np.sqrt(energy * p.axis_time_constant_s)  # rms rad turned over one time constant
-            trust = np.clip(excursion / p.min_excursion_rad - 1.0, 0.0, 1.0) * (planarity < p.max_planarity)
-            trust = trust * (clean >= 1.0)  # a disturbed heading turns R_cp: hold what was learned before
-            axes[side] = _hold(axis, trust)
-        axis_p, trust_p = axes["p"]
-        axis_c, trust_c = axes["c"]
-        trust = np.minimum(trust_p, trust_c)
-        # parent: the whole axis (its frame's y), the smallest rotation from the nominal one
-        c_p = _between(np.broadcast_to(nominal_p, axis_p.shape), axis_p)
-        # child: tilt the nominal long axis about (axis × long) to 90° − carrying angle from the axis
-        cos_now = np.clip(axis_c @ nominal_c_long, -1.0, 1.0)
-        tilt = np.arccos(cos_now) - (0.5 * math.pi - p.carrying_angle_rad)
-        about = np.cross(axis_c, nominal_c_long)
-        about /= np.maximum(np.linalg.norm(about, axis=-1, keepdims=True), 1e-12)
-        c_c = _axis_angle(about, -tilt)  # turns the long axis toward the plane; in the child node frame
-        for node, c, t in ((parent, c_p, trust * p.parent_axis), (child, c_c, trust)):
-            angle = 2.0 * np.arccos(np.clip(np.abs(c[:, 0]), 0.0, 1.0))
-            t = np.where(angle <= p.max_correction_rad, t, 0.0)
-            correction[:, node] = _scale(c, t)
-            confidence[:, node] = t
-        if p.heading:
-            # the hinge axis in G as each node puts it (the axes learned, or held, together)
-            e_p = _rot(qp, axis_p)
-            e_c = _rot(qc, axis_c)
-            level = (np.minimum(np.hypot(e_p[:, 0], e_p[:, 1]), np.hypot(e_c[:, 0], e_c[:, 1])) > 0.5) & both \
-                & (trust > 0.0)
-            offset = np.arctan2(e_c[:, 0] * e_p[:, 1] - e_c[:, 1] * e_p[:, 0],
-                                e_c[:, 0] * e_p[:, 0] + e_c[:, 1] * e_p[:, 1])
-            smooth = _held_lowpass(np.exp(1j * offset), level, step, p.heading_time_constant_s)
-            delta = np.angle(smooth) * trust
-            share = (disturbance[:, child] + 0.02) / (disturbance[:, child] + disturbance[:, parent] + 0.04)
-            heading[:, child] += share * delta
-            heading[:, parent] -= (1.0 - share) * delta
-    # q_node→segment = q_nom ⊗ c*, c the node-frame rotation taking the nominal axis onto the measured one
-    mounting = _mul(np.broadcast_to(mount, (k, n, 4)), _conj(correction))
-    seg = _mul(q_filled, _conj(mounting))
-    seg = _mul(_axis_angle(_DOWN, heading), seg)
-    if p.joint_range:
-        for parent, child in pairs:
-            # flexion: the child's long axis in the parent segment's frame, atan2(x, z) (about +y)
-            v = _rot(_mul(_conj(seg[:, parent]), seg[:, child]), _Z)
-            flexion = np.arctan2(v[:, 0], v[:, 2])
-            both = known[:, parent] & known[:, child]
-            short = np.where(both, -p.hyperextension_rad - flexion, 0.0)
-            short = np.where(short <= p.max_correction_rad, short, 0.0)  # beyond: the orientations are wrong
-            delta = np.maximum.accumulate(np.maximum(short, 0.0))  # learned, causal, it only grows
-            for node, sign in ((child, 0.5), (parent, -0.5)):  # half to each: which node is off is unknown
-                turn = _axis_angle(_Y, sign * delta)
-                seg[:, node] = _mul(seg[:, node], turn)
-                mounting[:, node] = _mul(_conj(turn), mounting[:, node])
-    seg[~known] = np.nan
-    return BodyEstimate(segments=seg, mounting=mounting, nominal=mount, heading_correction_rad=heading,
+    segment = np.empty((k, n, 4))
+    mounting = np.empty((k, n, 4))
+    heading = np.empty((k, n))
+    confidence = np.empty((k, n))
+    signs = [FLEXION_SIGN[names[child]] for _, child in pairs]
+    _core.body_batch(_core_settings(p), step, np.ascontiguousarray(mount), [i for pair in pairs for i in pair], signs,
+                     np.ascontiguousarray(q), np.ascontiguousarray(gyro), disturbance, clipped, segment, mounting,
+                     heading, confidence)
+    return BodyEstimate(segments=segment, mounting=mounting, nominal=mount, heading_correction_rad=heading,
                         axis_confidence=confidence)
-
-
-def _hold(axis: np.ndarray, trust: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The axis and its trust where trust is full; elsewhere the last fully trusted
-    axis is held (trust 1), or before the first one the axis with its partial trust."""
-    full = trust >= 1.0
-    last = np.maximum.accumulate(np.where(full, np.arange(trust.shape[0]), -1))
-    held = last >= 0
-    axis = axis.copy()
-    trust = trust.copy()
-    axis[held] = axis[last[held]]
-    trust[held] = 1.0
-    return axis, trust
-
-
-def _scale(q: np.ndarray, fraction: np.ndarray) -> np.ndarray:
-    """(K, 4) ``q^fraction`` (the rotation's angle times ``fraction``, its axis kept)."""
-    q = np.where((q[:, :1] < 0.0), -q, q)
-    angle = 2.0 * np.arccos(np.clip(q[:, 0], -1.0, 1.0))
-    vec = q[:, 1:]
-    norm = np.linalg.norm(vec, axis=-1, keepdims=True)
-    axis = np.where(norm > 1e-12, vec / np.maximum(norm, 1e-12), np.array([1.0, 0.0, 0.0]))
-    return _axis_angle(axis, angle * fraction)
-
-
-def _held_lowpass(z: np.ndarray, update: np.ndarray, step: float, tau: float) -> np.ndarray:
-    """First-order low-pass of complex unit phasors ``z`` updated only where ``update``
-    (held elsewhere), causal; starts at the first update (1 before it)."""
-    out = np.ones(z.shape[0], dtype=complex)
-    a = 1.0 - math.exp(-step / tau)
-    index = np.flatnonzero(update)  # the recursion runs on the updates only; between them it holds
-    if index.size == 0:
-        return out
-    values = signal.lfilter([a], [1.0, -(1.0 - a)], z[index], zi=[(1.0 - a) * z[index[0]]])[0]
-    mark = np.zeros(z.shape[0], dtype=bool)
-    mark[index] = True
-    last = np.maximum.accumulate(np.where(mark, np.arange(z.shape[0]), -1))
-    held = last >= 0
-    position = np.searchsorted(index, last[held])
-    out[held] = values[position] / np.maximum(np.abs(values[position]), 1e-12)
-    return out

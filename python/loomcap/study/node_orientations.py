@@ -222,6 +222,7 @@ def node_orientations_from_bridge(
     out = np.full((count, ids.shape[0], 4), np.nan)
     rates = np.full((count, ids.shape[0], 3), np.nan)  # "body": the gyroscope, rad/s, and the field, µT
     fields = np.full((count, ids.shape[0], 3), np.nan)
+    saturated = np.zeros((count, ids.shape[0]), dtype=bool)  # "body": where a node's gyroscope clipped
     turn = quat.from_heading_pitch_roll(np.array([declination, 0.0, 0.0]))
     for column, node in enumerate(ids):  # loop over nodes only
         rows = np.flatnonzero(packets & (records["id"] == node))
@@ -286,7 +287,8 @@ def node_orientations_from_bridge(
             params = {**params, "bias_uncertainty_start": CALIBRATED_BIAS_UNCERTAINTY}
         if lever_arms:
             params = {**params, "lever_arm_m": lever_arm_m(layout, int(node))}
-        q = fusion_method(gyro, accel, mag, rate=rate, params=params)
+        q, found = fusion_method(gyro, accel, mag, rate=rate, params=params, diagnostics=True)
+        saturated[start:, column] = found["saturated"]
         out[start:, column] = quat.multiply(np.broadcast_to(turn, q.shape), q)
         rates[start:, column] = gyro
         fields[start:, column] = mag
@@ -296,7 +298,8 @@ def node_orientations_from_bridge(
 
         mounts = [layout.node(name) for name in labels]
         body = estimate_body(np.arange(count) / rate, [m.segment for m in mounts], out, rates,
-                             np.array([m.mounting for m in mounts]), magnetometer=fields, params=body_params)
+                             np.array([m.mounting for m in mounts]), magnetometer=fields, saturated=saturated,
+                             params=body_params)
         out = body.as_nominal_nodes()
     return NodeOrientations(time_s=np.arange(count) / rate, names=labels, quaternions=out)
 

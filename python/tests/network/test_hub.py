@@ -26,7 +26,7 @@ from loomcap.wire import offbody
 from loomcap.wire import onbody
 from loomcap.orientation import methods as orientation
 from loomcap.wire import rawlog
-from reference import hub_dir
+from reference import bus_records, hub_dir
 
 RATE = 100.0
 TIMEOUT = 10.0
@@ -41,44 +41,6 @@ def hub(name: str) -> str:
 
 
 # ---- streams -----------------------------------------------------------------
-
-def _sync(sample: int) -> np.ndarray:
-    record = onbody.empty_records(1)
-    record["kind"] = onbody.KIND_SYNC
-    record["sync_source"] = 0x09
-    record["sync_sequence"] = (sample + 1) % 256
-    return record
-
-
-def _packet(node: int, sample: int, rng: np.random.Generator, full: bool) -> np.ndarray:
-    record = onbody.empty_records(1)
-    record["kind"] = onbody.KIND_V1_FULL if full else onbody.KIND_V1_HALF
-    record["id"] = node
-    # A node turning at up to ~60 deg/s about all axes, the zero rate near 381.7 counts.
-    record["gyroscope"] = np.clip(np.round(381.7 + 40 * np.sin(0.05 * sample + node + np.arange(3))
-                                           + rng.normal(0, 2, 3)), 0, 1023)
-    record["accelerometer"] = [3, -2, -256]
-    if full:
-        record["heading"] = (1200 + 7 * sample + 100 * node) % 3600
-        record["pitch"], record["roll"] = -56 + sample % 40, 789 - sample % 90
-    return record
-
-
-def bus_records(samples: int, nodes=(0x10, 0x11, 0x12), *, stop: dict | None = None, seed: int = 7,
-                compass_every: int = 10) -> np.ndarray:
-    """Sync pulse then one packet per node per sample; ``stop`` maps a node
-    to the first sample it no longer sends."""
-    rng = np.random.default_rng(seed)
-    stop = stop or {}
-    rows = []
-    for sample in range(samples):
-        rows.append(_sync(sample))
-        for node in nodes:
-            if sample >= stop.get(node, samples + 1):
-                continue
-            rows.append(_packet(node, sample, rng, full=sample % compass_every == 0))
-    return np.concatenate(rows)
-
 
 def reference_quaternions(stream: bytes, node: int, scales=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The Python thesis method on the node's decoded packets: (samples, q (N, 4), full (N,))."""

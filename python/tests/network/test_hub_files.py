@@ -22,7 +22,7 @@ import pytest
 from loomcap.wire import offbody
 from loomcap.wire import onbody
 from loomcap.wire import rawlog
-from reference import hub_dir
+from reference import bridge_stream, hub_dir
 
 HUB_DIR = hub_dir()
 pytestmark = pytest.mark.skipif(HUB_DIR is None, reason="hub binaries not built (make c-build)")
@@ -37,20 +37,15 @@ def hub(name: str) -> str:
 def stream(samples: int, nodes=(0x10, 0x11, 0x12), *, gap_node: int | None = None) -> bytes:
     """A bridge stream: a sync pulse then one v1 packet per node per sample;
     ``gap_node`` sends only in even samples (a missing/back event pair each two)."""
-    rows = []
-    for sample in range(samples):
-        sync = onbody.empty_records(1)
-        sync["kind"], sync["sync_source"], sync["sync_sequence"] = onbody.KIND_SYNC, 0x09, (sample + 1) % 256
-        rows.append(sync)
-        for node in nodes:
-            if node == gap_node and sample % 2:
-                continue
-            packet = onbody.empty_records(1)
-            packet["kind"], packet["id"] = onbody.KIND_V1_FULL, node
-            packet["gyroscope"], packet["accelerometer"] = [382, 381, 383], [3, -2, -256]
-            packet["heading"], packet["pitch"], packet["roll"] = (100 * sample) % 3600, 10, -20
-            rows.append(packet)
-    return onbody.encode_bridge(np.concatenate(rows))
+    def packet(sample: int, node: int):
+        if node == gap_node and sample % 2:
+            return None
+        record = onbody.empty_records(1)
+        record["kind"], record["id"] = onbody.KIND_V1_FULL, node
+        record["gyroscope"], record["accelerometer"] = [382, 381, 383], [3, -2, -256]
+        record["heading"], record["pitch"], record["roll"] = (100 * sample) % 3600, 10, -20
+        return record
+    return bridge_stream(samples, nodes, packet)
 
 
 def limited(limit: int):

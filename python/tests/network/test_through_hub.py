@@ -21,7 +21,7 @@ from loomcap.wire import onbody
 from loomcap.orientation import methods as orientation
 from loomcap.wire import rawlog
 from loomcap.wire.decode import node_tracks
-from reference import hub_dir
+from reference import bus_records, hub_dir
 
 HUB_DIR = hub_dir()
 pytestmark = pytest.mark.skipif(HUB_DIR is None, reason="hub binaries tty_relay and motion_capture not built "
@@ -29,30 +29,8 @@ pytestmark = pytest.mark.skipif(HUB_DIR is None, reason="hub binaries tty_relay 
 
 
 def bus_stream(samples: int, nodes=(0x10, 0x11, 0x12), stop: dict | None = None, seed: int = 3) -> bytes:
-    """A sync pulse then one v1 packet per node per sample (full every 10th);
-    ``stop`` maps a node to the first sample it no longer sends."""
-    rng = np.random.default_rng(seed)
-    stop = stop or {}
-    rows = []
-    for sample in range(samples):
-        sync = onbody.empty_records(1)
-        sync["kind"], sync["sync_source"], sync["sync_sequence"] = onbody.KIND_SYNC, 0x09, (sample + 1) % 256
-        rows.append(sync)
-        for node in nodes:
-            if sample >= stop.get(node, samples + 1):
-                continue
-            packet = onbody.empty_records(1)
-            full = sample % 10 == 0
-            packet["kind"] = onbody.KIND_V1_FULL if full else onbody.KIND_V1_HALF
-            packet["id"] = node
-            packet["gyroscope"] = np.clip(np.round(381.7 + 50 * np.sin(0.07 * sample + node + np.arange(3))
-                                                   + rng.normal(0, 2, 3)), 0, 1023)
-            packet["accelerometer"] = [4, -3, -256]
-            if full:
-                packet["heading"] = (900 + 11 * sample + 70 * node) % 3600
-                packet["pitch"], packet["roll"] = -120 + sample % 50, 300 - sample % 70
-            rows.append(packet)
-    return onbody.encode_bridge(np.concatenate(rows))
+    """Turning nodes' v1 packets (``reference.bus_records``) as a bridge stream."""
+    return onbody.encode_bridge(bus_records(samples, nodes, stop=stop, seed=seed))
 
 
 def reference(bus: np.ndarray, node: int, rate: float) -> tuple[np.ndarray, np.ndarray]:

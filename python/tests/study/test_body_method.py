@@ -116,3 +116,39 @@ def test_report_runs_the_body_method(tmp_path, capsys):
     assert (tmp_path / "report" / "index.html").exists()
     segments = printed["study"]["aggregates"]["segment"]["mean"]
     assert all(np.isfinite(segments)) and max(segments) < 20.0
+
+
+def test_knees_flex_the_other_way_on_a_captured_walk(tmp_path):
+    """The shared CMU take on an ideal ICM-20948 garment (exact mountings, so any correction is an error): the
+    knees flex posteriorly, their flexion never passes straight, and the body method leaves the legs' segments
+    as fusion has them (with the elbows' flexion sense, or learning from the filters' first second, the joint
+    range turned the thighs and shanks by up to 12°)."""
+    from pathlib import Path
+
+    from loomcap.garment.body import SEGMENT_INDEX
+    from loomcap.study.recordings import recording_orientations
+
+    bvh = Path(__file__).resolve().parents[3] / "../shared/data/mocap/cmu_131_01.bvh"
+    subprocess.run([sys.executable, "-m", "loomcap.cli", "simulate", "--bvh", str(bvh), "--layout", "full_body",
+                    "--parts", "icm20948", "--ideal", "--out", str(tmp_path), "--no-progress"],
+                   check=True, capture_output=True)
+    path = next(tmp_path.glob("*.h5"))
+    found = {m: recording_orientations(path, method=m) for m in ("fusion", "body")}
+    truth = found["fusion"].recording.truth["segment_orientation"]
+    layout = found["fusion"].layout
+    for name in ("thigh_left", "shank_left", "thigh_right", "shank_right"):
+        node = layout.node(name)
+        reference = truth[:, SEGMENT_INDEX[node.segment]]
+        errors = {}
+        for m, f in found.items():
+            q = f.nodes.node(name)
+            k = min(q.shape[0], reference.shape[0])
+            conj = np.broadcast_to(node.mounting * np.array([1.0, -1.0, -1.0, -1.0]), (k, 4))
+            errors[m] = np.mean(_angles_deg(loomcap.quaternion.multiply(q[:k], conj)[100:], reference[100:k]))
+        assert errors["body"] <= errors["fusion"] + 0.05, (name, errors)
+    for thigh, shank in (("thigh_left", "shank_left"), ("thigh_right", "shank_right")):
+        rel = Rotation.from_quat(truth[:, SEGMENT_INDEX[thigh]], scalar_first=True).inv() \
+            * Rotation.from_quat(truth[:, SEGMENT_INDEX[shank]], scalar_first=True)
+        z = rel.apply([0.0, 0.0, 1.0])
+        flexion = np.degrees(-np.arctan2(z[:, 0], z[:, 2]))  # FLEXION_SIGN of the knees: −1
+        assert flexion.max() > 90.0 and flexion.min() > -1.0

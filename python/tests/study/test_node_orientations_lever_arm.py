@@ -37,9 +37,9 @@ def test_the_hub_path_passes_each_node_its_lever_arm(monkeypatch):
     seen = []
     original = nodes.fusion_method
 
-    def recording(gyro, accel, mag, *, rate, params=None):
+    def recording(gyro, accel, mag, *, rate, params=None, **options):
         seen.append(np.array(params["lever_arm_m"]))
-        return original(gyro, accel, mag, rate=rate, params=params)
+        return original(gyro, accel, mag, rate=rate, params=params, **options)
 
     monkeypatch.setattr(nodes, "fusion_method", recording)
     names = {node.id: node.name for node in run.layout.nodes}
