@@ -378,7 +378,7 @@ lc_status lc_body_update(const lc_body_params *params, lc_body_state *state, con
         if (known[i]) {
             lc_body_put(segment_wxyz + 4 * i, seg[i]);
         } else {
-            for (int c = 0; c < 4; ++c) segment_wxyz[4 * i + (uint32_t)c] = NAN;
+            for (int c = 0; c < 4; ++c) segment_wxyz[4 * i + (uint32_t)c] = (double)NAN;
         }
         if (mounting_wxyz) lc_body_put(mounting_wxyz + 4 * i, mounting[i]);
         if (heading_rad) heading_rad[i] = heading[i];

@@ -45,7 +45,7 @@ int main(int argc, char **argv)
     lc_body_params bad = p;
     bad.axis_time_constant_s = 0.0;
     CHECK_EQ_INT(lc_body_check_params(&bad), LC_ERR_CONFIG);
-    bad = p, bad.max_planarity = NAN;
+    bad = p, bad.max_planarity = (double)NAN;
     CHECK_EQ_INT(lc_body_check_params(&bad), LC_ERR_CONFIG);
     bad = p, bad.hyperextension_rad = 2.0;
     CHECK_EQ_INT(lc_body_check_params(&bad), LC_ERR_CONFIG);
@@ -103,7 +103,7 @@ int main(int argc, char **argv)
     /* an unknown node gives NaN for its segment and leaves its neighbour's */
     double unknown[8];
     memcpy(unknown, q[10], sizeof unknown);
-    unknown[4] = NAN;
+    unknown[4] = (double)NAN;
     CHECK_EQ_INT(lc_body_update(&p, &other, unknown, g[10], NULL, NULL, seg_step, NULL, NULL, NULL), LC_OK);
     CHECK(isnan(seg_step[4]) && isfinite(seg_step[0]));
 
