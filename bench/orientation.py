@@ -705,12 +705,13 @@ def _exact_interval_rates(q_true: np.ndarray, rate: float):
     calls = iter(range(q_true.shape[1]))
     original = _nodes.fusion_method
 
-    def run(gyro, accel, mag, *, rate, params=None):
+    def run(gyro, accel, mag, *, rate, params=None, **options):
         column = next(calls)
         truth = Rotation.from_quat(np.roll(q_true[-gyro.shape[0]:, column], -1, axis=1))
         exact = np.array(gyro, dtype=float)
         exact[1:] = (truth[:-1].inv() * truth[1:]).as_rotvec() * rate  # sample k: the mean over (k-1, k]
-        return original(exact, accel, mag, rate=rate, params={**(params or {}), "gyroscope_instantaneous": 0.0})
+        return original(exact, accel, mag, rate=rate, params={**(params or {}), "gyroscope_instantaneous": 0.0},
+                        **options)
     return run
 
 
