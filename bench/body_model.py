@@ -222,7 +222,6 @@ def main() -> int:
             for name, row in full.items():
                 mark = "  body worse" if name in worse else ""
                 print(f"  {name:16s} {row['fusion']:6.2f} / {row['body']:6.2f} / {row['truth']:6.2f}{mark}")
-    if args.bvh:
         print(f"body method, {speed['nodes']} nodes, {speed['hinges']} hinges, {speed['samples']} samples: "
               f"{speed['body_us_per_sample']:.1f} us per sample, {speed['body_real_time_factor_100hz']:.0f}x real time "
               f"at 100 Hz on one core (target >= 10x); the 6-axis per-node filter on the same nodes "

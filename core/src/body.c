@@ -269,6 +269,7 @@ lc_status lc_body_update(const lc_body_params *params, lc_body_state *state, con
         heading[i] = 0.0;
         dist[i] = disturbance ? disturbance[i] : 0.0;
     }
+    int recovered_of[LC_BODY_MAX_HINGES] = {0}; /* this sample's settledness per hinge, for the range below */
     for (uint32_t j = 0; j < state->hinges; ++j) {
         lc_body_hinge_state *h = &state->hinge[j];
         uint32_t pa = h->parent, ch = h->child;
@@ -300,7 +301,7 @@ lc_status lc_body_update(const lc_body_params *params, lc_body_state *state, con
                         || h->still;
         int clean = recovered
                     && (!h->disturbed_seen || (double)(k - h->last_disturbed) * step >= p->axis_time_constant_s);
-        h->recovered = recovered;
+        recovered_of[j] = recovered;
         lc_vec3 axis_p, axis_c;
         double trust_p, trust_c;
         lc_body_side(p, step, h, 0, rel_p, nominal_p, clean, &axis_p, &trust_p);
@@ -363,7 +364,7 @@ lc_status lc_body_update(const lc_body_params *params, lc_body_state *state, con
             lc_vec3 v = lc_quat_rotate(lc_quat_multiply(lc_quat_conjugate(seg[pa]), seg[ch]), lc_body_z);
             double flexion = h->flexion_sign * atan2(v.x, v.z);
             double shortfall = known[pa] && known[ch] ? -p->hyperextension_rad - flexion : 0.0;
-            if (!(shortfall <= p->max_correction_rad) || !h->recovered) shortfall = 0.0; /* beyond: the orientations are wrong */
+            if (!(shortfall <= p->max_correction_rad) || !recovered_of[j]) shortfall = 0.0; /* beyond: the orientations are wrong */
             if (shortfall > h->shortfall_rad) h->shortfall_rad = shortfall;
             double half = 0.5 * h->flexion_sign * h->shortfall_rad;
             lc_quat turn_c = lc_body_axis_angle(lc_body_y, half);

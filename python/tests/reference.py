@@ -129,3 +129,20 @@ def bus_records(samples: int, nodes=(0x10, 0x11, 0x12), *, stop: dict | None = N
             record["pitch"], record["roll"] = -56 + sample % 40, 789 - sample % 90
         return record
     return bus_records_of(samples, nodes, packet)
+
+
+def ideal_v3_run(duration_s: float):
+    """SubjectA's thesis test 4 (motion at 250 Hz, seed 8) on an ideal garment
+    (seed 3) sending v3 packets, without the optical capture: a
+    ``VirtualGarment.run`` result for the hub path's tests."""
+    import numpy as np
+
+    from loomcap.garment.motion import default_subjects, thesis_test
+    from loomcap.garment.virtual import GarmentParams, VirtualGarment
+
+    subject = default_subjects()[0]
+    skeleton = subject.skeleton()
+    motion = thesis_test(4, skeleton, subject_seed=subject.seed, duration=duration_s, rate=250.0,
+                         rng=np.random.default_rng(8))
+    return VirtualGarment(skeleton, None, GarmentParams.ideal(packet_version=3, optical_enabled=False),
+                          seed=3).run(motion)

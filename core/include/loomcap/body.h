@@ -68,7 +68,6 @@ typedef struct lc_body_hinge_state {
     int untrusted_seen;              /**< 1 once a sample had a node unknown or its gyroscope clipped (the start counts). */
     uint64_t last_untrusted;         /**< Index of that latest sample. */
     int still;                       /**< 1 while both nodes have turned no faster than still_rate_rad_s since that sample. */
-    int recovered;                   /**< 1 when this sample is settle_time_s past it, or still. */
     double heading_lowpass[2];       /**< Low-pass of the disagreement's unit phasor (re, im), 1. */
     int heading_started;             /**< 1 once the low-pass has had an update. */
     double shortfall_rad;            /**< Largest accepted extension beyond the range so far, rad (>= 0). */

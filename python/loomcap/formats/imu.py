@@ -243,6 +243,11 @@ def _nan3(n: int) -> np.ndarray:
     return np.full((n, 3), np.nan)
 
 
+def _or_nan(values: Any, n: int) -> np.ndarray:
+    """(N, 3) ``values`` as float, or NaN rows where the file has no such sensor (``values`` None)."""
+    return _nan3(n) if values is None else np.asarray(values, dtype=float)
+
+
 def _unit_quaternions(source: Any, q: np.ndarray, what: str) -> np.ndarray:
     """(N, 4) normalised; rows of NaN stay NaN; a row far from unit norm is an error."""
     norm = np.linalg.norm(q, axis=1)
@@ -338,9 +343,8 @@ def _read_xsens_file(path: Path, name: str, field_ut: float, rate_hz: float | No
     units["gyroscope"] = "rad/s (Gyr_X..Z)" if gyr is not None else "absent"
     units["magnetometer"] = (f"uT: Mag_X..Z a.u. x {field_ut:g} uT" if mag is not None else "absent")
     return ImuSensor(name=name, time_s=time_s, rate_hz=float(rate),
-                     accelerometer=acc if acc is not None else _nan3(n),
-                     gyroscope=gyr if gyr is not None else _nan3(n),
-                     magnetometer=mag * field_ut if mag is not None else _nan3(n),
+                     accelerometer=_or_nan(acc, n), gyroscope=_or_nan(gyr, n),
+                     magnetometer=_or_nan(None if mag is None else mag * field_ut, n),
                      orientation=orientation, orientation_frame="ENU" if orientation is not None else None,
                      units=units, source=f"{path} (Xsens MT Manager text export)", format="xsens",
                      clock_start_s=start)
@@ -469,9 +473,8 @@ def _read_dot(path: Path, field_ut: float) -> ImuSensor:
     match = re.match(r"(.+?)_\d{8}_\d{6}(_\d+)?$", path.stem)
     name = match.group(1) if match else (path.stem or header.get("DeviceTag", "dot"))
     return ImuSensor(name=name, time_s=time_s, rate_hz=float(rate),
-                     accelerometer=acc if acc is not None else _nan3(n),
-                     gyroscope=gyr if gyr is not None else _nan3(n),
-                     magnetometer=mag * field_ut if mag is not None else _nan3(n),
+                     accelerometer=_or_nan(acc, n), gyroscope=_or_nan(gyr, n),
+                     magnetometer=_or_nan(None if mag is None else mag * field_ut, n),
                      orientation=orientation, orientation_frame="ENU" if orientation is not None else None,
                      units=units, source=f"{path} (Xsens DOT CSV)", format="xsens_dot",
                      clock_start_s=start)
@@ -565,9 +568,7 @@ def _apdm_sensor(source: Any, name: str, time_s: np.ndarray, rate: float, acc, g
         q = _unit_quaternions(source, np.asarray(q, dtype=float), f"{name} orientation")
         units["orientation"] = f"(w, x, y, z) q_sensor->{APDM_EARTH_FRAME} (earth frame assumed)"
     return ImuSensor(name=name, time_s=time_s, rate_hz=float(rate),
-                     accelerometer=_nan3(n) if acc is None else np.asarray(acc, dtype=float),
-                     gyroscope=_nan3(n) if gyr is None else np.asarray(gyr, dtype=float),
-                     magnetometer=_nan3(n) if mag is None else np.asarray(mag, dtype=float),
+                     accelerometer=_or_nan(acc, n), gyroscope=_or_nan(gyr, n), magnetometer=_or_nan(mag, n),
                      orientation=q, orientation_frame=APDM_EARTH_FRAME if q is not None else None,
                      units=units, source=f"{source} ({what})", format=fmt, clock_start_s=start)
 

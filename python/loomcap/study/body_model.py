@@ -21,14 +21,15 @@ a constant fixed by the layout. What it uses of the body
   split between the two segments' headings, so a node whose magnetometer is
   disturbed takes its heading from its neighbour through the chain;
 - a hinge does not extend beyond straight: a flexion below the range turns
-  both segments about their hinge axes, half each.;
+  both segments about their hinge axes, half each;
 - a hinge learns nothing (axis, heading, range) until its nodes'
-  filters have settled, :attr:`BodyModelParams.settle_time_s` after
-  their start and after a gyroscope last clipped; it holds what it
+  filters have settled: :attr:`BodyModelParams.settle_time_s` after
+  their start and after a gyroscope last clipped, or at once for a still
+  start (:attr:`BodyModelParams.still_rate_rad_s`); it holds what it
   learned.
 
 The per-sample recursion runs in the compiled core (``core/src/body.c``);
-this module sets it up
+this module sets it up.
 
 Frames: G NED, node frames x forward, y right, z down, segment frames those
 of :mod:`loomcap.garment.body` (x anterior, y right, z down along the limb);
@@ -44,6 +45,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
 from loomcap import _core
 from loomcap import quaternion as quat
 from loomcap.errors import ConfigError, InputError

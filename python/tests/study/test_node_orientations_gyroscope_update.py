@@ -10,9 +10,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from loomcap.garment.motion import default_subjects, thesis_test
-from loomcap.garment.virtual import GarmentParams, VirtualGarment
 from loomcap.study import node_orientations as nodes
+from reference import ideal_v3_run
 
 
 def _rmse_deg(estimate, run) -> float:
@@ -26,12 +25,7 @@ def _rmse_deg(estimate, run) -> float:
 
 
 def test_hub_path_integrates_instantaneous_rates_with_the_second_order_update(monkeypatch):
-    subject = default_subjects()[0]
-    skeleton = subject.skeleton()
-    motion = thesis_test(4, skeleton, subject_seed=subject.seed, duration=8.0, rate=250.0,
-                         rng=np.random.default_rng(8))
-    run = VirtualGarment(skeleton, None, GarmentParams.ideal(packet_version=3, optical_enabled=False),
-                         seed=3).run(motion)
+    run = ideal_v3_run(8.0)
     second_order = nodes.node_orientations_from_run(run, method="fusion")
     monkeypatch.setattr(nodes, "_GARMENT_FUSION_PARAMS", {"gyroscope_instantaneous": 0.0})
     rectangular = nodes.node_orientations_from_run(run, method="fusion")

@@ -13,9 +13,8 @@ from scipy.spatial.transform import Rotation
 
 from loomcap.errors import ConfigError
 from loomcap.garment.layout import load_layout
-from loomcap.garment.motion import default_subjects, thesis_test
-from loomcap.garment.virtual import GarmentParams, VirtualGarment
 from loomcap.study import node_orientations as nodes
+from reference import ideal_v3_run
 
 
 def test_the_lever_arm_is_the_layout_position_in_the_node_frame():
@@ -28,12 +27,7 @@ def test_the_lever_arm_is_the_layout_position_in_the_node_frame():
 
 
 def test_the_hub_path_passes_each_node_its_lever_arm(monkeypatch):
-    subject = default_subjects()[0]
-    skeleton = subject.skeleton()
-    motion = thesis_test(4, skeleton, subject_seed=subject.seed, duration=4.0, rate=250.0,
-                         rng=np.random.default_rng(8))
-    run = VirtualGarment(skeleton, None, GarmentParams.ideal(packet_version=3, optical_enabled=False),
-                         seed=3).run(motion)
+    run = ideal_v3_run(4.0)
     seen = []
     original = nodes.fusion_method
 
